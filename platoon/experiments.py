@@ -5,7 +5,8 @@
                                                 [--penetrations 0,50,100] [--drag both|off|on]
 
 Each study runs a corridor scenario (`scenarios/corridor_study.yaml`, or
-`scenarios/corridor_quick.yaml` for `--quick`) once per (case, seed, drag switch), every run in a
+`scenarios/corridor_quick.yaml` for `--quick`) once per (case, seed), booking the fuel with and
+without the drag reduction in the same run, every run in a
 worker process of a `ProcessPoolExecutor` (workers = os.cpu_count()), and keeps every run's
 measures (the per-seed points of the paper's scatter plots, Figures 2-4). A case is a platooning
 configuration of the paper's Table 2 (`none`, A-E, at the scenario's market penetration) or a
@@ -157,10 +158,13 @@ class RunResult:
         return float(getattr(self, name))
 
 
-def run_task(base: CorridorConfig, task: Task) -> RunResult:
-    """Run one (case, seed, drag switch) of a study on the base scenario (in a worker process)."""
+def run_task(base: CorridorConfig, tasks: Sequence[Task]) -> list[RunResult]:
+    """Run one (case, seed) of a study on the base scenario (in a worker process) and give a
+    result per drag switch of `tasks` (all of that case and seed): the switch changes only the
+    fuel booked, so one simulation books both (`fuel_l` off, `fuel_drag_on_l` on)."""
     started = time.perf_counter()
-    model = replace(base.model, fuel=replace(base.model.fuel, drag_reduction=task.drag_reduction))
+    task = tasks[0]
+    model = replace(base.model, fuel=replace(base.model.fuel, drag_reduction=False))
     config = replace(
         base,
         model=model,
@@ -170,27 +174,34 @@ def run_task(base: CorridorConfig, task: Task) -> RunResult:
         record_trajectories=False,
     )
     result = CorridorSimulation(config).run()
+    wall_s = time.perf_counter() - started
     trips = result.trips
     everyone = moe(trips)["all"]
     n = int(trips.size)
-    return RunResult(
-        task=task,
-        travel_time_s=float(everyone["travel_time_s"]) if n else math.nan,
-        delay_s=float(everyone["delay_s"]) if n else math.nan,
-        fuel_l=float(everyone["fuel_l"]) if n else math.nan,
-        vehicles=n,
-        cav_vehicles=int(moe(trips)["cav"]["vehicles"]),
-        mean_distance_m=float(trips["distance_m"].mean()) if n else math.nan,
-        mean_entry_wait_s=float(trips["entry_wait_s"].mean()) if n else math.nan,
-        arrived=result.arrived,
-        on_road_at_end=result.on_road_at_end,
-        queued_at_end=result.queued_at_end,
-        collisions=result.collisions,
-        missed_exits=result.missed_exits,
-        lane_changes=result.lane_changes,
-        min_gap_m=result.min_gap_m,
-        wall_s=time.perf_counter() - started,
-    )
+    out = []
+    for t in tasks:
+        fuel = trips["fuel_drag_on_l"] if t.drag_reduction else trips["fuel_l"]
+        out.append(
+            RunResult(
+                task=t,
+                travel_time_s=float(everyone["travel_time_s"]) if n else math.nan,
+                delay_s=float(everyone["delay_s"]) if n else math.nan,
+                fuel_l=float(fuel.mean()) if n else math.nan,
+                vehicles=n,
+                cav_vehicles=int(moe(trips)["cav"]["vehicles"]),
+                mean_distance_m=float(trips["distance_m"].mean()) if n else math.nan,
+                mean_entry_wait_s=float(trips["entry_wait_s"].mean()) if n else math.nan,
+                arrived=result.arrived,
+                on_road_at_end=result.on_road_at_end,
+                queued_at_end=result.queued_at_end,
+                collisions=result.collisions,
+                missed_exits=result.missed_exits,
+                lane_changes=result.lane_changes,
+                min_gap_m=result.min_gap_m,
+                wall_s=wall_s,
+            )
+        )
+    return out
 
 
 class Progress:
@@ -226,16 +237,19 @@ def run_tasks(
 
     Workers are spawned (not forked), so a caller that holds threads or a ROS context is safe.
     """
-    n_workers = max(1, min(workers or os.cpu_count() or 1, len(tasks) or 1))
-    bar = Progress(len(tasks)) if progress else None
+    runs: dict[tuple[int, int], list[Task]] = {}  # one simulation per (case, seed)
+    for t in tasks:
+        runs.setdefault((t.case_index, t.seed), []).append(t)
+    n_workers = max(1, min(workers or os.cpu_count() or 1, len(runs) or 1))
+    bar = Progress(len(runs)) if progress else None
     results: list[RunResult] = []
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
-        futures = [pool.submit(run_task, base, t) for t in tasks]
-        for future in as_completed(futures):
-            results.append(future.result())
+        futures = [pool.submit(run_task, base, group) for group in runs.values()]
+        for done, future in enumerate(as_completed(futures), start=1):
+            results.extend(future.result())
             if bar is not None:
-                bar.update(len(results))
+                bar.update(done)
     if bar is not None:
         bar.close()
     return tuple(sorted(results, key=lambda r: r.task.key))
@@ -291,7 +305,7 @@ def _study(
         seeds=tuple(sorted(set(int(s) for s in seeds))),
         drag=tuple(sorted(set(bool(d) for d in drag))),
         runs=runs,
-        workers=max(1, min(workers or os.cpu_count() or 1, len(tasks))),
+        workers=max(1, min(workers or os.cpu_count() or 1, len(cases) * len(set(seeds)))),
         wall_s=time.perf_counter() - started,
     )
 

@@ -117,7 +117,8 @@ TRIP_DTYPE = np.dtype(
         ("exit_time_s", np.float64),
         ("travel_time_s", np.float64),
         ("delay_s", np.float64),
-        ("fuel_l", np.float64),
+        ("fuel_l", np.float64),  #: with the drag reduction if `fuel.drag_reduction` is on
+        ("fuel_drag_on_l", np.float64),  #: with the drag reduction whatever the switch says
         ("entry_wait_s", np.float64),
         ("distance_m", np.float64),
         ("missed_exit", np.bool_),
@@ -171,6 +172,7 @@ class CorridorSimulation:
         "arrival_time_s",
         "delay_s",
         "fuel_l",
+        "fuel_drag_on_l",
         "join_since_s",
         "retry_at_s",
         "last_change_s",
@@ -222,7 +224,7 @@ class CorridorSimulation:
         self._next_id = self.arrivals.time_s.size + 1  # ids 1..n are the planned arrivals
         self._queues: list[deque[int]] = [deque() for _ in self.corridor.origins]
         self._trips: list[
-            tuple[int, int, int, int, float, float, float, float, float, float, float, bool]
+            tuple[int, int, int, int, float, float, float, float, float, float, float, float, bool]
         ] = []
         self._trajectory_chunks: list[NDArray[np.void]] = []
 
@@ -302,8 +304,10 @@ class CorridorSimulation:
         ).accel_mps2
         x_new, v_new, a_eff = integrate(x, v, accel, dt)
 
+        # Fuel with and without the drag reduction (it changes only the fuel booked, not the
+        # motion), so one run gives both of a study's drag switches.
         drag = np.ones(x.size)
-        if m.fuel.drag_reduction and x.size:
+        if self.platoon_lanes and x.size:
             pid = s["platoon_id"]
             same_front = (nb.leader >= 0) & (pid > 0) & (pid == pid[np.maximum(nb.leader, 0)])
             same_rear = np.concatenate(([False], same_front[:-1]))
@@ -311,8 +315,14 @@ class CorridorSimulation:
             drag = platoon_drag_ratio(
                 nb.gap_m, same_front, rear_gap, same_rear, m.vehicle.length_m
             )
-        rate = fuel_rate_lps(engine_power_kw(v, a_eff, m.vehicle, m.road, drag), m.fuel)
+        rate_drag = fuel_rate_lps(engine_power_kw(v, a_eff, m.vehicle, m.road, drag), m.fuel)
+        rate = (
+            rate_drag
+            if m.fuel.drag_reduction
+            else fuel_rate_lps(engine_power_kw(v, a_eff, m.vehicle, m.road), m.fuel)
+        )
         s["fuel_l"] = s["fuel_l"] + rate * dt
+        s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
         s["delay_s"] = s["delay_s"] + delay_increment_s(v, m.road.free_speed_mps, dt)
         if self.config.record_trajectories:
             error = np.where(
@@ -329,11 +339,21 @@ class CorridorSimulation:
         self._check_collisions()
 
     def run(self) -> CorridorResult:
-        """Run to `duration_s` and return the trips and measures."""
+        """Run to `duration_s`, or until the demand is over and everyone has left; return the
+        trips and measures."""
         steps = round(self.config.duration_s / self.model.step_s)
-        while self.step_index < steps:
+        while self.step_index < steps and not self.finished:
             self.step()
         return self.result()
+
+    @property
+    def finished(self) -> bool:
+        """No more arrivals, nobody queued and nobody on the road: later steps change nothing."""
+        return (
+            self._arrival_index == self.arrivals.time_s.size
+            and self._v["position_m"].size == 0
+            and not any(self._queues)
+        )
 
     def result(self) -> CorridorResult:
         """What has been produced so far."""
@@ -752,6 +772,7 @@ class CorridorSimulation:
                     now - entry,
                     float(s["delay_s"][i]),
                     float(s["fuel_l"][i]),
+                    float(s["fuel_drag_on_l"][i]),
                     entry - float(s["arrival_time_s"][i]),
                     float(x[i] - s["entry_position_m"][i]),
                     bool(s["missed_exit"][i]),

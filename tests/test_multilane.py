@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from pathlib import Path
 
 import numpy as np
@@ -240,6 +242,42 @@ def test_cavs_platoon_only_on_the_policy_lanes(lanes: LanePolicy) -> None:
     # ... and CAVs gather there: most CAV-steps away from the entry are on those lanes.
     cav = (traj["vehicle_class"] == VehicleClass.CAV) & (traj["position_m"] > 800.0)
     assert np.isin(traj["lane"][cav], allowed).mean() > 0.8
+
+
+def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
+    policy = PlatoonPolicy(LanePolicy.ALL, 6, True)
+    off = platoon_runs(policy)
+    corridor = Corridor((400.0,) * 5, lanes=3)
+    base = CorridorConfig(
+        corridor=corridor, od=(OdFlow("start", "end", 4200.0),), cav_share=0.8,
+        duration_s=150.0, policy=policy, record_trajectories=True, seed=3,
+    )  # fmt: skip
+    model = base.model
+    on_model = replace(model, fuel=replace(model.fuel, drag_reduction=True))
+    on = run(replace(base, model=on_model))[1]
+    # The switch changes the fuel booked, never the motion.
+    assert on.trajectories.tobytes() != off.trajectories.tobytes()  # fuel_rate_lps differs
+    assert np.array_equal(on.trajectories["position_m"], off.trajectories["position_m"])
+    assert np.array_equal(on.trips["fuel_l"], off.trips["fuel_drag_on_l"])
+    assert np.array_equal(on.trips["fuel_drag_on_l"], on.trips["fuel_l"])
+    # Followers in platoons save fuel; nobody burns more for it.
+    saved = off.trips["fuel_l"] - off.trips["fuel_drag_on_l"]
+    assert saved.min() >= 0.0 and saved.max() > 0.0
+
+
+def test_a_run_ends_once_the_demand_is_over_and_everyone_has_left() -> None:
+    config = CorridorConfig(
+        corridor=small_corridor(),
+        od=(OdFlow("start", "end", 1800.0),),
+        demand_until_s=30.0,
+        duration_s=3600.0,
+    )
+    sim, result = run(config)
+    assert result.arrived == result.trips.size > 0
+    assert result.on_road_at_end == result.queued_at_end == 0
+    last_exit_s = float(result.trips["exit_time_s"].max())
+    assert result.steps == round(last_exit_s / config.model.step_s)
+    assert sim.finished
 
 
 # ---- determinism and books --------------------------------------------------------------------
