@@ -149,8 +149,8 @@ class CorridorResult:
 
 
 @dataclass
-class _Neighbours:
-    """What each vehicle (sorted order) sees ahead in its lane at time t."""
+class Neighbours:
+    """What each vehicle (sorted order) sees ahead in its lane at time t: a step's view."""
 
     leader: IntArray  #: index of the vehicle ahead, -1 for none (or the ramp end)
     spacing_m: FloatArray
@@ -283,27 +283,42 @@ class CorridorSimulation:
 
     # ---- one step -----------------------------------------------------------------------------
     def step(self) -> None:
-        """Advance every vehicle by one step from the state at time t."""
-        m = self.model
-        now, dt = self.time_s, m.step_s
+        """Advance every vehicle by one step from the state at time t (the embedded engine)."""
+        nb = self.begin_step()
+        self.form_platoons(nb)
+        self.finish_step(nb, self.plan(nb))
+
+    def begin_step(self) -> Neighbours:
+        """Let arrivals in and change lanes; what each vehicle sees ahead then is the state at t
+        that the rest of the step's decisions use."""
+        now = self.time_s
         self._arrive(now)
         self._insert(now)
         nb = self._neighbours()
         if self._change_lanes(nb, now):
             self._sort()
             nb = self._neighbours()
-        self._form_platoons(nb, now)
-        s = self._v
-        x, v = s["position_m"], s["speed_mps"]
+        return nb
+
+    def plan(self, nb: Neighbours) -> FloatArray:
+        """Every vehicle's constrained acceleration: humans and leaders by RPA, members and
+        joiners by the controller (joiners capped at the catch-up speed)."""
+        s, m = self._v, self.model
         role = s["role"]
         controlled = (role == Role.FOLLOWER) | (role == Role.JOINING)
         cap = np.where(role == Role.JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
         cap = np.minimum(cap, s["seek_cap_mps"])
-        accel = self.planner.accel(
-            v, nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2, controlled, cap
+        return self.planner.accel(
+            s["speed_mps"], nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2, controlled, cap
         ).accel_mps2
-        x_new, v_new, a_eff = integrate(x, v, accel, dt)
 
+    def finish_step(self, nb: Neighbours, accel_mps2: FloatArray) -> None:
+        """Move every vehicle with `accel_mps2`, book fuel and delay, let vehicles leave, detect
+        collisions."""
+        m, s = self.model, self._v
+        now, dt = self.time_s, m.step_s
+        x, v = s["position_m"], s["speed_mps"]
+        x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
         # Fuel with and without the drag reduction (it changes only the fuel booked, not the
         # motion), so one run gives both of a study's drag switches.
         drag = np.ones(x.size)
@@ -325,6 +340,8 @@ class CorridorSimulation:
         s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
         s["delay_s"] = s["delay_s"] + delay_increment_s(v, m.road.free_speed_mps, dt)
         if self.config.record_trajectories:
+            role = s["role"]
+            controlled = (role == Role.FOLLOWER) | (role == Role.JOINING)
             error = np.where(
                 controlled,
                 spacing_error_m(nb.spacing_m, v, m.road.jam_spacing_m, m.controller.time_gap_s),
@@ -394,7 +411,7 @@ class CorridorSimulation:
         if np.any(order != np.arange(order.size)):
             self._take(order)
 
-    def _neighbours(self) -> _Neighbours:
+    def _neighbours(self) -> Neighbours:
         """Each vehicle's leader in its lane; the end of an acceleration lane is a stopped
         obstacle for the first vehicle on it (it must merge or wait there)."""
         s = self._v
@@ -414,7 +431,7 @@ class CorridorSimulation:
             spacing = np.where(wall, self._ramp_end[np.maximum(-lane - 1, 0)] - x, spacing)
             ahead_v = np.where(wall, 0.0, ahead_v)
             ahead_a = np.where(wall, 0.0, ahead_a)
-        return _Neighbours(leader, spacing, ahead_v, ahead_a, gap)
+        return Neighbours(leader, spacing, ahead_v, ahead_a, gap)
 
     # ---- demand -------------------------------------------------------------------------------
     def _arrive(self, now: float) -> None:
@@ -530,7 +547,7 @@ class CorridorSimulation:
         return max(lanes, key=lambda lane: (options[lane][1], -lane))
 
     # ---- lane changes -------------------------------------------------------------------------
-    def _change_lanes(self, nb: _Neighbours, now: float) -> bool:
+    def _change_lanes(self, nb: Neighbours, now: float) -> bool:
         """MOBIL with mandatory merges, exits and CAV lane policy; apply the chosen changes."""
         s, m, lc, c = self._v, self.model, self.config.lane_change, self.corridor
         x, v, a, lane = s["position_m"], s["speed_mps"], s["accel_mps2"], s["lane"]
@@ -697,9 +714,10 @@ class CorridorSimulation:
         return True
 
     # ---- platoons -----------------------------------------------------------------------------
-    def _form_platoons(self, nb: _Neighbours, now: float) -> None:
+    def form_platoons(self, nb: Neighbours) -> None:
         """`update_formation` on each platooning lane, front first; in per-link mode the vehicle
         ahead on another link does not count, so a platoon never spans a link end."""
+        now = self.time_s
         if not self.platoon_lanes:
             return
         s, m = self._v, self.model
