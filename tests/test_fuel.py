@@ -20,6 +20,8 @@ CAR, ROAD, FUEL = Vehicle(), Road(), Fuel()
 
 
 def test_steady_100_kmh_burns_6_1_l_per_100_km() -> None:
+    """VT-CPFM-1 with the calibrated set A (models.md s3); the paper prints a '+ alpha3 v' term
+    without a value, which VT-CPFM-1 does not have, so `fuel_rate_lps` takes power only."""
     power = engine_power_kw(kmh(100), 0.0, CAR, ROAD)
     litres_per_100_km = fuel_rate_lps(power, FUEL) * (100_000 / kmh(100))
     assert litres_per_100_km == pytest.approx(6.1, rel=0.05)
@@ -37,11 +39,6 @@ def test_idle_and_negative_power_burn_alpha0() -> None:
     braking = engine_power_kw(kmh(60), -3.0, CAR, ROAD)
     assert braking < 0
     assert fuel_rate_lps(braking, FUEL) == FUEL.alpha0_lps
-
-
-def test_fuel_has_no_speed_term() -> None:
-    """The printed '+ alpha3 v' is not VT-CPFM-1: at equal power, speed changes nothing."""
-    assert fuel_rate_lps(np.array([10.0, 10.0]), FUEL)[0] == fuel_rate_lps(10.0, FUEL)
 
 
 def test_drag_fit_anchors() -> None:
