@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
@@ -108,9 +109,24 @@ def main() -> None:
             print(f"warning: {pct:g} %: demand differs ({ours['vehicles_planned']} vs "
                   f"{sumo['vehicles_planned']})")  # fmt: skip
     tau = rows[-1][2]["cav_tau_s"]
-    print(f"scenario {args.scenario}, seed {args.seed}, SUMO CACC tau {tau:.2f} s; in {args.out}/")
-    print(table(rows))
-    print(f"SUMO fuel: {rows[-1][2]['fuel_model']}; ours: VT-CPFM-1 (models.md s3)")
+    sumo_release = version("eclipse-sumo")
+    text = "\n".join(
+        [
+            f"Scenario `{args.scenario}`, seed {args.seed}, SUMO {sumo_release} with CACC tau "
+            f"{tau:.2f} s; SUMO fuel: {rows[-1][2]['fuel_model']}; ours: VT-CPFM-1 (models.md "
+            "s3). Command: `./dev exec python bench/sumo_compare.py "
+            f"--scenario {args.scenario} --penetrations "
+            f"{' '.join(f'{p:g}' for p in args.penetrations)} --seed {args.seed}`.",
+            "",
+            "```",
+            table(rows),
+            "```",
+        ]
+    )
+    print(text)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "sumo_compare.md").write_text(text + "\n", encoding="utf-8")
+    print(f"written: {args.out / 'sumo_compare.md'}")
 
 
 if __name__ == "__main__":

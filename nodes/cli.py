@@ -6,6 +6,7 @@
     platoon render RUN_DIR                     a recording to a Rerun .rrd
     platoon repair RUN_DIR                     finish the recording of a run whose recorder died
     platoon study table3|table4 [--quick]      the paper's configuration study and MPR sweep
+    platoon report                             docs/results.md from the studies' outputs
 
 Bad input gets one line on stderr naming what is wrong and exit code 2, never a traceback.
 """
@@ -32,6 +33,7 @@ NODE_COMMANDS = {
     "render": "nodes.render",
     "repair": "nodes.runfile",
     "study": "platoon.experiments",
+    "report": "platoon.report",
 }
 
 

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import multiprocessing
 import os
@@ -45,7 +46,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -682,11 +683,35 @@ def write_outputs(results: Study, out_dir: str | Path) -> list[Path]:
     path = out / f"{results.kind}.md"
     path.write_text(markdown(results), encoding="utf-8")
     written.append(path)
+    path = out / "study.json"
+    save_study(results, path)
+    written.append(path)
     if results.kind == "table4" and len(results.cases) > 1:
         written += _plot_fits(results, out)
     elif results.kind == "table3" and len(results.cases) > 1:
         written += _plot_configurations(results, out)
     return written
+
+
+def save_study(study: Study, path: Path) -> None:
+    """The whole study as JSON (`load_study` reads it back), for reports without re-running."""
+    path.write_text(json.dumps(asdict(study), indent=1) + "\n", encoding="utf-8")
+
+
+def load_study(path: str | Path) -> Study:
+    """A study written by `save_study` (ValueError naming the file if it is not one)."""
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+        cases = tuple(Case(**c) for c in d["cases"])
+        runs = []
+        for r in d["runs"]:
+            t = r.pop("task")
+            runs.append(RunResult(task=Task(t["case_index"], Case(**t["case"]), t["seed"],
+                                            t["drag_reduction"]), **r))  # fmt: skip
+        return Study(d["kind"], d["scenario"], cases, tuple(d["seeds"]), tuple(d["drag"]),
+                     tuple(runs), d["workers"], d["wall_s"])  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a study written by `platoon study` ({exc})") from None
 
 
 # ---- command ------------------------------------------------------------------------------------

@@ -18,14 +18,17 @@ from platoon.experiments import (
     Task,
     configuration_study,
     fit_line,
+    load_study,
     main,
     markdown,
     percent_change,
+    save_study,
     seed_changes,
     table,
     write_outputs,
 )
 from platoon.multilane import CorridorConfig
+from platoon.report import main as report_main
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -162,6 +165,8 @@ def test_quick_profile_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
     assert any(off["fuel_l"] != on["fuel_l"] for off, on in by_key.values())
     md = (out / "table4.md").read_text(encoding="utf-8")
     assert "fuel.drag_reduction: false" in md and "fuel.drag_reduction: true" in md
+    # study.json holds the whole study: the report needs no re-run
+    assert markdown(load_study(out / "study.json")) == md
 
 
 @pytest.mark.parametrize(
@@ -182,3 +187,26 @@ def test_bad_arguments_give_one_line_and_exit_2(
     err = capsys.readouterr().err
     assert err.startswith("platoon: error: ")
     assert err.count("\n") == 1
+
+
+def test_report_fills_the_discussion_from_the_studies(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "table3"
+    folder.mkdir()
+    save_study(hand_study(), folder / "study.json")
+    discussion = tmp_path / "discussion.md"
+    discussion.write_text("E cuts travel time by {{t3.E.travel_time_s.pct}} % over "
+                          "{{t3.runs}} simulations.\n")  # fmt: skip
+    out = tmp_path / "docs" / "results.md"
+    args = ["--table3", str(folder), "--discussion", str(discussion), "--out", str(out)]
+    assert report_main(args) == 0
+    text = out.read_text(encoding="utf-8")
+    # by hand: 967.5 s against 1050 s is -7.86 %; two cases x two seeds
+    assert "E cuts travel time by -7.86 % over 4 simulations." in text
+    assert "| Travel Time (s) | 1050.0 (1032.6) | 967.5 (952.64) |" in text
+    discussion.write_text("{{t3.Z.fuel_l}}\n")
+    assert report_main(args) == 2
+    assert "unknown number {{t3.Z.fuel_l}}" in capsys.readouterr().err
+    assert text == out.read_text(encoding="utf-8")  # the good document stays as it was
+    assert report_main(["--table3", str(tmp_path / "none"), "--out", str(out)]) == 2
