@@ -20,7 +20,13 @@ from platoon.carfollowing import (
     kinematic_decel_mps2,
     predicted_spacing_m,
 )
-from platoon.dynamics import FloatArray, coast_accel_mps2, max_accel_mps2, min_accel_mps2
+from platoon.dynamics import (
+    FloatArray,
+    coast_accel_mps2,
+    max_accel_mps2,
+    min_accel_mps2,
+    resistance_n,
+)
 from platoon.params import Controller, FollowerSteadyState, Model
 
 #: Spacing standing in for "nothing ahead": far enough that no bound binds, finite so no inf - inf.
@@ -127,7 +133,9 @@ class MotionPlanner:
         m = self.model
         veh, road, dt = m.vehicle, m.road, m.step_s
         v = speed_mps
-        a_max = max_accel_mps2(v, veh, road)
+        resist_n = resistance_n(v, veh, road)  # once, for both bounds
+        a_max = max_accel_mps2(v, veh, road, resist_n)
+        a_coast = coast_accel_mps2(v, veh, road, resist_n)
 
         # Eq 10 terms from the predicted spacing and the predicted speed of the vehicle ahead.
         s_next = predicted_spacing_m(spacing_m, v, ahead_speed_mps, ahead_accel_mps2, dt)
@@ -138,7 +146,7 @@ class MotionPlanner:
         v_rpa = np.minimum(
             np.minimum(v + a_max * dt, self.road_van_aerde.speed_mps(s_next)), v_collision
         )
-        v_rpa = np.maximum(v_rpa, np.minimum(v_collision, v + coast_accel_mps2(v, veh, road) * dt))
+        v_rpa = np.maximum(v_rpa, np.minimum(v_collision, v + a_coast * dt))
         a_rpa = (v_rpa - v) / dt
 
         # Platoon members: the time-gap controller, then eq 10's acceleration and collision terms.
@@ -152,7 +160,7 @@ class MotionPlanner:
         a = np.where(controlled, a_ctrl, a_rpa)
         a = np.minimum(a, a_max)  # eq 9, first line
         # Speed cap (v_f, or the catch-up speed): above it, as after a join, slow down by coasting.
-        a = np.minimum(a, np.maximum((speed_cap_mps - v) / dt, coast_accel_mps2(v, veh, road)))
+        a = np.minimum(a, np.maximum((speed_cap_mps - v) / dt, a_coast))
         if hold_speed_mps is not None:
             a = np.minimum(a, (hold_speed_mps - v) / dt)
         # Eq 9, second line: a vehicle that brakes brakes at least as hard as eq 7 asks. Not

@@ -63,16 +63,20 @@ def resistance_n(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArr
     )
 
 
-def max_accel_mps2(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArray:
-    """Eq 5: a_max = (F - R_a - R_r - R_g) / m."""
-    return (
-        tractive_force_n(speed_mps, vehicle, road) - resistance_n(speed_mps, vehicle, road)
-    ) / (vehicle.mass_kg)
+def max_accel_mps2(
+    speed_mps: ArrayLike, vehicle: Vehicle, road: Road, resist_n: ArrayLike | None = None
+) -> FloatArray:
+    """Eq 5: a_max = (F - R_a - R_r - R_g) / m (`resist_n`: `resistance_n`, if already known)."""
+    r = resistance_n(speed_mps, vehicle, road) if resist_n is None else np.asarray(resist_n)
+    return np.asarray((tractive_force_n(speed_mps, vehicle, road) - r) / vehicle.mass_kg)
 
 
-def coast_accel_mps2(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArray:
+def coast_accel_mps2(
+    speed_mps: ArrayLike, vehicle: Vehicle, road: Road, resist_n: ArrayLike | None = None
+) -> FloatArray:
     """Zero-throttle acceleration -R/m, the enhanced RPA's gentlest braking (models.md s1)."""
-    return -resistance_n(speed_mps, vehicle, road) / vehicle.mass_kg
+    r = resistance_n(speed_mps, vehicle, road) if resist_n is None else np.asarray(resist_n)
+    return np.asarray(-r / vehicle.mass_kg, dtype=np.float64)
 
 
 def min_accel_mps2(vehicle: Vehicle, road: Road) -> float:
