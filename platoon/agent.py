@@ -1,7 +1,8 @@
 """One CAV's on-board logic, as its node runs it: commands in, sensing in, beacon out.
 
-The decision is `MotionPlanner.accel` on arrays of one, so a CAV node and the embedded engine
-compute bit-identical motion from the same inputs.
+The decision is `MotionPlanner.accel` on arrays of one, so a CAV node and the embedded engines
+compute bit-identical motion from the same inputs. Lanes are the world's tactical layer (MOBIL
+in a corridor): the CAV takes its lane and any speed cap of that layer from its sensing.
 """
 
 from __future__ import annotations
@@ -82,8 +83,10 @@ class CavAgent:
             ahead_v, ahead_a = sensing.ahead_speed_mps, sensing.ahead_accel_mps2
         else:
             spacing, ahead_v, ahead_a = FAR_SPACING_M, self.speed_mps, 0.0
+        self.lane = sensing.own_lane  # the world's lane-change layer moved it (localisation)
         controlled = self.role in (Role.FOLLOWER, Role.JOINING)
         cap = self.catchup_speed_mps if self.role is Role.JOINING else road.free_speed_mps
+        cap = min(cap, sensing.speed_cap_mps)  # a vehicle drifting back to find a gap to its exit
         plan = self.planner.accel(
             np.array([self.speed_mps]),
             np.array([spacing]),

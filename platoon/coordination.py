@@ -1,19 +1,24 @@
 """The coordinator's logic: formation rules on each world snapshot, turned into commands.
 
 It keeps the formation state per vehicle id (vehicles come and go), applies `update_formation`
-exactly as the embedded engine does, and emits a command to every CAV whose role, platoon or
-place changed, plus the status of every platoon whose membership changed.
+exactly as the embedded engines do (lane by lane on a corridor's platooning lanes, cut at link
+ends in per-link mode, as `CorridorSimulation.form_platoons`), and emits a command to every CAV
+whose role, platoon or place changed, plus the status of every platoon whose membership changed.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from platoon.control import FAR_SPACING_M
 from platoon.formation import FormationState, formation_error_m, platoon_index, update_formation
+from platoon.multilane import CorridorConfig, CorridorSimulation
 from platoon.params import Model
+from platoon.sim import SimConfig
 from platoon.types import Command, CommandKind, PlatoonStatus, Role, VehicleClass, WorldSnapshot
 
 _KIND_OF_ROLE = {
@@ -31,17 +36,32 @@ class _Member:
     join_since_s: float = 0.0
     retry_at_s: float = 0.0
     index: int = 0
+    lane: int = 0
 
 
 @dataclass
 class Coordinator:
-    """Platoon formation for one lane of vehicles."""
+    """Platoon formation on the platooning lanes of a road, lane by lane (one lane: lane 0)."""
 
     model: Model
+    #: the lanes platoons form on, in the order the engine forms them
+    lanes: tuple[int, ...] = (0,)
+    #: per-link platoons: the link of each position; the vehicle ahead on another link does not
+    #: count, so a platoon never spans a link end (None: platoons connect across links)
+    link_of: Callable[[NDArray[np.float64]], NDArray[np.int64]] | None = None
     members: dict[int, _Member] = field(default_factory=dict)
     next_platoon_id: int = 1
     command_seq: dict[int, int] = field(default_factory=dict)
     _last_status: dict[int, tuple[int, ...]] = field(default_factory=dict)
+
+    @classmethod
+    def for_config(cls, config: SimConfig | CorridorConfig) -> Coordinator:
+        """The coordinator of a scenario: one lane, or a corridor's platooning policy."""
+        if isinstance(config, SimConfig):
+            return cls(config.model)
+        engine = CorridorSimulation(config)  # its model (the policy's max_size) and lanes
+        per_link = engine.corridor.link_of if config.policy.per_link else None
+        return cls(engine.model, engine.platoon_lanes, per_link)
 
     @property
     def catchup_speed_mps(self) -> float:
@@ -52,65 +72,91 @@ class Coordinator:
         """Apply the rules to the state of one step; commands and changed platoon statuses.
 
         Time is `step * step_s`, as in the engine (not the stamp, which went through integer
-        nanoseconds): the join time-out must flip at exactly the same step.
+        nanoseconds): the join time-out must flip at exactly the same step. A vehicle whose lane
+        changed since the last step has left its platoon (the engine's lane change resets its
+        role and platoon, not its join timers).
         """
         m = self.model
         now_s = world.step * m.step_s
         ids = world.vehicle_id.tolist()
+        lanes = world.lane.tolist()
         is_cav = world.vehicle_class == VehicleClass.CAV
-        self.members = {vid: self.members.get(vid, _Member()) for vid in ids}
-        for vid, cav in zip(ids, is_cav.tolist(), strict=True):
-            if not cav:  # a non-connected vehicle (or a CAV the world has taken over)
-                self.members[vid] = _Member()
-        before = [(mem.role, mem.platoon_id, mem.index) for mem in self.members.values()]
-        state = FormationState(
-            role=np.array([self.members[v].role for v in ids], np.int64),
-            platoon_id=np.array([self.members[v].platoon_id for v in ids], np.int64),
-            join_since_s=np.array([self.members[v].join_since_s for v in ids]),
-            retry_at_s=np.array([self.members[v].retry_at_s for v in ids]),
-            next_platoon_id=self.next_platoon_id,
-        )
-        x, v = world.position_m, world.speed_mps
-        n = x.size
-        spacing = np.concatenate(([FAR_SPACING_M], x[:-1] - x[1:])) if n else x
-        ahead_v = np.concatenate((v[:1], v[:-1])) if n else v
-        error = formation_error_m(
-            spacing, v, is_cav, m.road.jam_spacing_m, m.controller.time_gap_s
-        )
-        update_formation(
-            state,
-            now_s,
-            is_cav,
-            np.arange(n, dtype=np.int64) - 1,
-            spacing,
-            error,
-            ahead_v,
-            self.catchup_speed_mps,
-            m.platooning,
-        )
-        self.next_platoon_id = state.next_platoon_id
-        index = platoon_index(state.platoon_id)
-        commands: list[Command] = []
-        for i, vid in enumerate(ids):
-            mem = self.members[vid]
-            mem.role, mem.platoon_id = int(state.role[i]), int(state.platoon_id[i])
-            mem.join_since_s, mem.retry_at_s = (
-                float(state.join_since_s[i]),
-                float(state.retry_at_s[i]),
+        members: dict[int, _Member] = {}
+        for vid, cav, ln in zip(ids, is_cav.tolist(), lanes, strict=True):
+            mem = self.members.get(vid)
+            # a new vehicle, a non-connected one (or a CAV the world has taken over)
+            members[vid] = mem if mem is not None and cav else _Member(lane=ln)
+        self.members = members
+        mems = [members[v] for v in ids]
+        before = [(mem.role, mem.platoon_id, mem.index) for mem in mems]
+        for mem, ln in zip(mems, lanes, strict=True):
+            if mem.lane != ln:
+                mem.role, mem.platoon_id, mem.index, mem.lane = int(Role.NONE), 0, 0, ln
+        role = np.array([mem.role for mem in mems], np.int64)
+        pid = np.array([mem.platoon_id for mem in mems], np.int64)
+        join_since = np.array([mem.join_since_s for mem in mems])
+        retry_at = np.array([mem.retry_at_s for mem in mems])
+        index = np.array([mem.index for mem in mems], np.int64)
+        target = np.zeros(len(ids), np.int64)
+        x, v, lane = world.position_m, world.speed_mps, world.lane
+        order: list[NDArray[np.int64]] = []  # each platooning lane, front first
+        for ln in self.lanes:
+            idx = np.flatnonzero(lane == ln)
+            if not idx.size:
+                continue
+            idx = idx[np.argsort(x[idx], kind="stable")[::-1]]  # as the engine orders a lane
+            order.append(idx)
+            k = idx.size
+            ahead = np.arange(k, dtype=np.int64) - 1
+            if self.link_of is not None:
+                li = self.link_of(x[idx])
+                ahead = np.where(np.concatenate(([False], li[1:] != li[:-1])), -1, ahead)
+            xs, vs = x[idx], v[idx]
+            spacing = np.where(
+                ahead >= 0, np.concatenate(([FAR_SPACING_M], xs[:-1] - xs[1:])), FAR_SPACING_M
             )
+            ahead_v = np.where(ahead >= 0, np.concatenate((vs[:1], vs[:-1])), vs)
+            state = FormationState(
+                role[idx], pid[idx], join_since[idx], retry_at[idx], self.next_platoon_id
+            )
+            error = formation_error_m(
+                spacing, vs, is_cav[idx], m.road.jam_spacing_m, m.controller.time_gap_s
+            )
+            update_formation(
+                state,
+                now_s,
+                is_cav[idx],
+                ahead,
+                spacing,
+                error,
+                ahead_v,
+                self.catchup_speed_mps,
+                m.platooning,
+            )
+            self.next_platoon_id = state.next_platoon_id
+            role[idx], pid[idx] = state.role, state.platoon_id
+            join_since[idx], retry_at[idx] = state.join_since_s, state.retry_at_s
+            index[idx] = platoon_index(state.platoon_id)
+            front = np.concatenate(([0], world.vehicle_id[idx[:-1]]))
+            target[idx] = np.where((ahead >= 0) & (state.role == Role.JOINING), front, 0)
+        commands: list[Command] = []
+        for i, (vid, mem) in enumerate(zip(ids, mems, strict=True)):
+            mem.role, mem.platoon_id = int(role[i]), int(pid[i])
+            mem.join_since_s, mem.retry_at_s = float(join_since[i]), float(retry_at[i])
             mem.index = int(index[i])
             if is_cav[i] and (mem.role, mem.platoon_id, mem.index) != before[i]:
-                commands.append(self._command(vid, i, mem, ids, now_s))
-        return commands, self._statuses(ids, world.speed_mps, now_s)
+                commands.append(self._command(vid, mem, int(target[i]), now_s))
+        front_first = np.concatenate(order) if order else np.zeros(0, np.int64)
+        return commands, self._statuses(world, front_first.tolist(), now_s)
 
-    def _command(self, vid: int, i: int, mem: _Member, ids: list[int], now_s: float) -> Command:
+    def _command(self, vid: int, mem: _Member, target: int, now_s: float) -> Command:
         seq = self.command_seq.get(vid, 0) + 1
         self.command_seq[vid] = seq
         return Command(
             vehicle_id=vid,
             kind=_KIND_OF_ROLE[Role(mem.role)],
             platoon_id=mem.platoon_id,
-            target_vehicle_id=ids[i - 1] if i > 0 and mem.role == Role.JOINING else 0,
+            target_vehicle_id=target,
             target_lane=0,
             catchup_speed_mps=self.catchup_speed_mps,
             catchup_timeout_s=self.model.platooning.catchup_max_s,
@@ -119,14 +165,19 @@ class Coordinator:
             platoon_index=mem.index,
         )
 
-    def _statuses(self, ids: list[int], speeds: np.ndarray, now_s: float) -> list[PlatoonStatus]:
+    def _statuses(
+        self, world: WorldSnapshot, front_first: list[int], now_s: float
+    ) -> list[PlatoonStatus]:
         platoons: dict[int, list[int]] = {}
         speed_of: dict[int, float] = {}
-        for i, vid in enumerate(ids):
+        lane_of: dict[int, int] = {}
+        for i in front_first:
+            vid = int(world.vehicle_id[i])
             pid = self.members[vid].platoon_id
             if pid > 0:
                 platoons.setdefault(pid, []).append(vid)
-                speed_of.setdefault(pid, float(speeds[i]))
+                speed_of.setdefault(pid, float(world.speed_mps[i]))
+                lane_of.setdefault(pid, int(world.lane[i]))
         out = []
         for pid, members in platoons.items():
             if self._last_status.get(pid) != tuple(members):
@@ -135,7 +186,7 @@ class Coordinator:
                         platoon_id=pid,
                         leader_id=members[0],
                         member_ids=tuple(members),
-                        lane=0,
+                        lane=lane_of[pid],
                         speed_mps=speed_of.get(pid, 0.0),
                         max_size=self.model.platooning.max_size,
                         stamp_s=now_s,

@@ -23,6 +23,7 @@ the vehicles that enter, change lanes, or change platoon roles.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
@@ -42,6 +43,7 @@ from platoon.lanechange import (
 )
 from platoon.params import Model
 from platoon.sim import TRAJECTORY_DTYPE as SINGLE_LANE_TRAJECTORY
+from platoon.sim import ReportedState
 from platoon.types import Role, VehicleClass
 
 FloatArray = NDArray[np.float64]
@@ -312,13 +314,32 @@ class CorridorSimulation:
             s["speed_mps"], nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2, controlled, cap
         ).accel_mps2
 
-    def finish_step(self, nb: Neighbours, accel_mps2: FloatArray) -> None:
+    def finish_step(
+        self,
+        nb: Neighbours,
+        accel_mps2: FloatArray,
+        reported: Mapping[int, ReportedState] | None = None,
+    ) -> None:
         """Move every vehicle with `accel_mps2`, book fuel and delay, let vehicles leave, detect
-        collisions."""
+        collisions.
+
+        Vehicles in `reported` (the CAVs of a distributed run, by id) take the state, role and
+        platoon they report for the end of the step, as in `Simulation.finish_step`.
+        """
         m, s = self.model, self._v
         now, dt = self.time_s, m.step_s
         x, v = s["position_m"], s["speed_mps"]
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
+        if reported:
+            for i, vid in enumerate(s["vehicle_id"].tolist()):
+                state = reported.get(vid)
+                if state is not None:
+                    x_new[i], v_new[i], a_eff[i] = (
+                        state.position_m,
+                        state.speed_mps,
+                        state.accel_mps2,
+                    )
+                    s["role"][i], s["platoon_id"][i] = state.role, state.platoon_id
         # Fuel with and without the drag reduction (it changes only the fuel booked, not the
         # motion), so one run gives both of a study's drag switches.
         drag = np.ones(x.size)
@@ -362,6 +383,23 @@ class CorridorSimulation:
         while self.step_index < steps and not self.finished:
             self.step()
         return self.result()
+
+    def take_over(self, vehicle_id: int) -> bool:
+        """Make a CAV a non-connected vehicle from now on (its node stopped answering)."""
+        s = self._v
+        hit = np.flatnonzero(s["vehicle_id"] == vehicle_id)
+        if not hit.size or s["vehicle_class"][hit[0]] != VehicleClass.CAV:
+            return False
+        i = int(hit[0])
+        s["vehicle_class"][i] = VehicleClass.HUMAN
+        s["role"][i], s["platoon_id"][i] = Role.NONE, 0
+        return True
+
+    def queued_ids(self) -> list[int]:
+        """Ids of the vehicles waiting at their origins once this step's arrivals are in (the
+        ones that may enter at the coming step among them)."""
+        self._arrive(self.time_s)
+        return [k + 1 for q in self._queues for k in q]
 
     @property
     def finished(self) -> bool:

@@ -45,7 +45,7 @@ class Beacon:
     """The V2V state a CAV broadcasts every step."""
 
     vehicle_id: int
-    lane: int
+    lane: int  #: 0 = rightmost main lane; -1 - r = on-ramp r's acceleration lane
     position_m: float
     speed_mps: float
     accel_mps2: float
@@ -60,11 +60,12 @@ class Beacon:
 
 @dataclass(frozen=True)
 class Sensing:
-    """On-board sensing of the vehicle ahead in the same lane, as a radar gives it."""
+    """On-board sensing of the vehicle ahead in the same lane, as a radar gives it (the end of an
+    acceleration lane is a stopped obstacle: valid, `ahead_id` 0)."""
 
     vehicle_id: int  #: the sensing vehicle
     valid: bool  #: False when nothing is in range ahead; the other fields are then meaningless
-    ahead_id: int
+    ahead_id: int  #: 0: a stopped obstacle, not a vehicle
     gap_m: float  #: bumper-to-bumper distance, m
     spacing_m: float  #: front-to-front distance x_{n-1} - x_n (the paper's spacing), m
     ahead_speed_mps: float
@@ -77,6 +78,8 @@ class Sensing:
     hold_speed_mps: float = 0.0
     command_seq: int = 0  #: lockstep: commands the coordinator has sent this vehicle so far
     on_road: bool = True  #: False once: the vehicle has left the road; its node may stop
+    own_lane: int = 0  #: the vehicle's lane (as `Beacon.lane`), from its localisation
+    speed_cap_mps: float = float("inf")  #: the world's lane-change layer caps the speed (inf: no)
 
 
 @dataclass(frozen=True)

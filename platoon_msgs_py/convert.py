@@ -159,6 +159,16 @@ def _uint(where: str, field: str, value: Any, bits: int) -> int:
     return i
 
 
+def _int(where: str, field: str, value: Any, bits: int) -> int:
+    try:
+        i = operator.index(value)
+    except TypeError:
+        raise _fail(where, field, f"not an integer ({value!r})") from None
+    if not -(1 << (bits - 1)) <= i < (1 << (bits - 1)):
+        raise _fail(where, field, f"out of int{bits} range ({i})")
+    return i
+
+
 def _enum(where: str, field: str, value: Any, known: frozenset[int]) -> int:
     try:
         i = operator.index(value)
@@ -223,7 +233,7 @@ def beacon_to_msg(beacon: Beacon) -> V2VBeacon:
     return _msg_module().V2VBeacon(
         header=header(beacon.stamp_s),
         vehicle_id=_uint(w, "vehicle_id", beacon.vehicle_id, 32),
-        lane=_uint(w, "lane", beacon.lane, 8),
+        lane=_int(w, "lane", beacon.lane, 8),
         position_m=_finite(w, "position_m", beacon.position_m),
         speed_mps=_finite(w, "speed_mps", beacon.speed_mps),
         accel_mps2=_finite(w, "accel_mps2", beacon.accel_mps2),
@@ -288,6 +298,7 @@ def sensing_to_msg(sensing: Sensing) -> SensingMsg:
         if valid
         else {f: float(v) for f, v in ahead.items()}
     )
+    capped = sensing.speed_cap_mps != math.inf  # nan and -inf are caps, and rejected
     return _msg_module().Sensing(
         header=header(sensing.stamp_s),
         vehicle_id=_uint(w, "vehicle_id", sensing.vehicle_id, 32),
@@ -300,6 +311,9 @@ def sensing_to_msg(sensing: Sensing) -> SensingMsg:
         hold_speed_mps=_finite(w, "hold_speed_mps", sensing.hold_speed_mps),
         command_seq=_uint(w, "command_seq", sensing.command_seq, 32),
         on_road=bool(sensing.on_road),
+        own_lane=_int(w, "own_lane", sensing.own_lane, 8),
+        speed_capped=capped,
+        speed_cap_mps=_finite(w, "speed_cap_mps", sensing.speed_cap_mps) if capped else 0.0,
         **checked,
     )
 
@@ -316,6 +330,8 @@ def validate_sensing(msg: Any) -> None:
             _finite(w, f, getattr(msg, f))
     for f in _OWN_FLOATS:
         _finite(w, f, getattr(msg, f))
+    if msg.speed_capped:
+        _finite(w, "speed_cap_mps", msg.speed_cap_mps)
 
 
 def sensing_from_msg(msg: Any, *, validate: bool = True) -> Sensing:
@@ -338,6 +354,8 @@ def sensing_from_msg(msg: Any, *, validate: bool = True) -> Sensing:
         hold_speed_mps=float(msg.hold_speed_mps),
         command_seq=int(msg.command_seq),
         on_road=bool(msg.on_road),
+        own_lane=int(msg.own_lane),
+        speed_cap_mps=float(msg.speed_cap_mps) if msg.speed_capped else math.inf,
     )
 
 
@@ -513,7 +531,7 @@ def status_from_msg(msg: Any, *, validate: bool = True) -> PlatoonStatus:
 _WORLD_ARRAYS: Final[dict[str, tuple[str, type[np.generic]]]] = {
     "vehicle_id": ("I", np.int64),
     "vehicle_class": ("B", np.int64),
-    "lane": ("B", np.int64),
+    "lane": ("b", np.int64),
     "position_m": ("d", np.float64),
     "speed_mps": ("d", np.float64),
     "accel_mps2": ("d", np.float64),

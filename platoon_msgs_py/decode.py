@@ -154,7 +154,7 @@ def type_hash(msgtype: str) -> str:
 _WORLD_DTYPES: Final = {
     "vehicle_id": "uint32",
     "vehicle_class": "uint8",
-    "lane": "uint8",
+    "lane": "int8",
     "position_m": "float64",
     "speed_mps": "float64",
     "accel_mps2": "float64",

@@ -3,34 +3,39 @@ must reproduce the embedded engine bit for bit (the nodes only add transport).""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from platoon.agent import CavAgent
 from platoon.coordination import Coordinator
+from platoon.corridor_scenario import load_corridor
+from platoon.multilane import CorridorConfig, CorridorSimulation
 from platoon.sim import Demand, Incident, ReportedState, SimConfig, Simulation
 from platoon.types import VehicleClass
-from platoon.world import sensings, snapshot
+from platoon.world import Engine, done, engine, finish, sensings, snapshot
 
 
-def run_protocol(config: SimConfig) -> Simulation:
-    sim = Simulation(config)
-    coordinator = Coordinator(config.model)
+def run_protocol(config: SimConfig | CorridorConfig) -> Engine:
+    """World + coordinator + one agent per CAV in lockstep, as the nodes run them (no ROS)."""
+    sim = engine(config)
+    coordinator = Coordinator.for_config(config)
     agents: dict[int, CavAgent] = {}
-    steps = round(config.duration_s / config.model.step_s)
-    for _ in range(steps):
+    while not done(sim):
         view = sim.begin_step()
         snap = snapshot(sim, view)
         snap.stamp_s = round(snap.stamp_s * 1e9) / 1e9  # as it travels: integer nanoseconds
         commands, _ = coordinator.decide(snap)
-        for vid in view.vehicle_id[view.vehicle_class == VehicleClass.CAV].tolist():
+        for vid in snap.vehicle_id[snap.vehicle_class == VehicleClass.CAV].tolist():
             agents.setdefault(vid, CavAgent.create(vid, config.model))
         for command in commands:
             agents[command.vehicle_id].apply(command)
         reported = {}
-        for sensing in sensings(view, coordinator.command_seq):
+        for sensing in sensings(sim, view, coordinator.command_seq):
             agent = agents[sensing.vehicle_id]
             assert agent.ready_for(sensing)
             beacon = agent.step(sensing)
+            assert beacon.lane == sensing.own_lane
             reported[sensing.vehicle_id] = ReportedState(
                 beacon.position_m,
                 beacon.speed_mps,
@@ -38,8 +43,7 @@ def run_protocol(config: SimConfig) -> Simulation:
                 beacon.role,
                 beacon.platoon_id,
             )
-        plan = sim.plan(view, view.vehicle_class != VehicleClass.CAV)
-        sim.finish_step(view, plan.accel_mps2, reported)
+        finish(sim, view, reported)
     return sim
 
 
@@ -61,6 +65,22 @@ def test_protocol_reproduces_the_embedded_engine_exactly() -> None:
         assert np.array_equal(a[name], b[name]), name
     assert np.array_equal(embedded.trips, distributed.trips)
     assert np.any(a["role"] == 2)  # platoons did form
+
+
+def test_protocol_reproduces_the_corridor_engine_exactly() -> None:
+    """Lanes, ramps, MOBIL, exits, per-link platoons on two lanes: the same trips bit for bit."""
+    base = load_corridor("scenarios/corridor_small.yaml")
+    config = replace(base, duration_s=150.0, demand_until_s=60.0, record_trajectories=True)
+    embedded = CorridorSimulation(config).run()
+    distributed = run_protocol(config).result()
+    a, b = embedded.trajectories, distributed.trajectories
+    assert a.size > 10_000 and a.size == b.size
+    for name in a.dtype.names or ():
+        assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
+    assert np.array_equal(embedded.trips, distributed.trips)
+    assert embedded.lane_changes == distributed.lane_changes > 0
+    assert np.any(a["role"] == 2) and np.any(a["lane"] < 0)  # platoons, and ramp vehicles
+    assert distributed.collisions == 0
 
 
 def test_world_referees_reported_states() -> None:

@@ -12,7 +12,7 @@ uint8 ROLE_JOINING=3   # catching up with a platoon ahead
 std_msgs/Header header
 
 uint32 vehicle_id     # sender's vehicle id (unitless)
-uint8 lane            # lane index (unitless)
+int8 lane             # lane index: 0 = rightmost main lane; -1 - r = on-ramp r's acceleration lane (unitless)
 float64 position_m    # front bumper position along the lane from the road start, m, frame road
 float64 speed_mps     # longitudinal speed along the lane, m/s, frame road
 float64 accel_mps2    # longitudinal acceleration along the lane, m/s^2, frame road

@@ -14,7 +14,7 @@ uint32 collisions  # collisions so far in the run (count)
 
 uint32[] vehicle_id     # vehicle ids (unitless)
 uint8[] vehicle_class   # CLASS_* constants
-uint8[] lane            # lane index (unitless)
+int8[] lane             # lane index: 0 = rightmost main lane, 1, 2, ... to the left; -1 - r = the acceleration lane of on-ramp r (unitless)
 float64[] position_m    # front bumper position along the lane from the road start, m, frame road
 float64[] speed_mps     # longitudinal speed along the lane, m/s, frame road
 float64[] accel_mps2    # longitudinal acceleration along the lane, m/s^2, frame road
