@@ -6,6 +6,7 @@
     platoon render RUN_DIR                     a recording to a Rerun .rrd
     platoon repair RUN_DIR                     finish the recording of a run whose recorder died
     platoon study table3|table4 [--quick]      the paper's configuration study and MPR sweep
+    platoon study check [--samples E:1 ...]    a study sample embedded and distributed, compared
 
 Bad input gets one line on stderr naming what is wrong and exit code 2, never a traceback.
 """
@@ -31,7 +32,7 @@ NODE_COMMANDS = {
     "replay": "nodes.replay",
     "render": "nodes.render",
     "repair": "nodes.runfile",
-    "study": "platoon.experiments",
+    "study": "nodes.study",
 }
 
 
@@ -60,11 +61,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         (parse_corridor if corridor else parse)(document)
     except ScenarioError as exc:
         raise UsageError(f"scenario {args.scenario}: {exc}") from None
-    if corridor and args.mode != "embedded":
-        raise UsageError(
-            "--mode: corridor scenarios run embedded only (the distributed "
-            "runtime is single-lane for now)"
-        )
     if args.cavs_per_process < 1:
         raise UsageError("--cavs-per-process: must be >= 1")
     if not args.timeout_s > 0:

@@ -15,7 +15,9 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from platoon.scenario import ScenarioError, load
+from platoon.corridor_scenario import load_any
+from platoon.multilane import CorridorConfig
+from platoon.scenario import ScenarioError
 from platoon.sim import SimConfig
 
 #: Default time to wait for a node that should answer (a CAV's beacon, the coordinator's step).
@@ -34,10 +36,10 @@ def ensure_loopback() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def load_config(path: str) -> SimConfig:
-    """The scenario, or exit 2 with one line naming the bad field."""
+def load_config(path: str) -> SimConfig | CorridorConfig:
+    """The scenario (single-lane or corridor), or exit 2 with one line naming the bad field."""
     try:
-        return load(path)
+        return load_any(path)
     except ScenarioError as exc:
         fail(f"scenario {path}: {exc}")
 

@@ -1,4 +1,4 @@
-"""Coordinator node: dynamic platoon formation for the whole road.
+"""Coordinator node: dynamic platoon formation for the whole road, lane by lane.
 
 On every /world/state it applies the formation rules (`platoon.coordination.Coordinator`, the
 same rules as the embedded engine), sends each CAV whose role, platoon or place changed a command
@@ -20,9 +20,8 @@ from rclpy.parameter import Parameter
 
 from nodes.common import describe, ensure_loopback, load_config, run_nodes
 from platoon.coordination import Coordinator
-from platoon.params import Model
-from platoon.sim import planned_cav_ids
 from platoon.types import FormationStep
+from platoon.world import planned_cav_ids
 from platoon_msgs_py import topics
 from platoon_msgs_py.convert import (
     InvalidMessageError,
@@ -37,9 +36,11 @@ from platoon_msgs_py.qos import COMMAND_QOS, FORMATION_STEP_QOS, STATUS_QOS, WOR
 class CoordinatorNode(Node):
     """A thin shell around `Coordinator`."""
 
-    def __init__(self, model: Model, planned_cav_ids: Iterable[int] = (), **kwargs: Any) -> None:
+    def __init__(
+        self, coordinator: Coordinator, planned_cav_ids: Iterable[int] = (), **kwargs: Any
+    ) -> None:
         super().__init__("coordinator", **kwargs)
-        rules = model.platooning
+        rules = coordinator.model.platooning
         self.declare_parameter(
             "max_size", rules.max_size, describe("vehicles per platoon", read_only=True)
         )
@@ -53,7 +54,7 @@ class CoordinatorNode(Node):
             rules.catchup_max_s,
             describe("time a joiner has to join, s", read_only=True),
         )
-        self.coordinator = Coordinator(model)
+        self.coordinator = coordinator
         self._command_pubs: dict[int, Any] = {}
         self._last_step: int | None = None
         self._status_pub = self.create_publisher(
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     config = load_config(args.scenario)
     rclpy.init(args=ros_argv)
     node = CoordinatorNode(
-        config.model,
+        Coordinator.for_config(config),
         planned_cav_ids(config),
         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
     )

@@ -249,17 +249,21 @@ def controller_params(run_dir: Path) -> tuple[float, float, float | None]:
 
     path = run_dir / "scenario.yaml"
     if path.is_file():
-        from platoon.scenario import ScenarioError, load
+        from platoon.corridor_scenario import load_any
+        from platoon.scenario import ScenarioError
+        from platoon.sim import SimConfig
 
         try:
-            config = load(path)
+            config = load_any(path)
         except ScenarioError as exc:
             print(f"render: warning: {exc}; using the default s_j and h_des", file=sys.stderr)
         else:
             return (
                 config.model.road.jam_spacing_m,
                 config.model.controller.time_gap_s,
-                config.road_length_m,
+                config.road_length_m
+                if isinstance(config, SimConfig)
+                else config.corridor.length_m,
             )
     return Road().jam_spacing_m, Controller().time_gap_s, None
 
@@ -289,7 +293,9 @@ def colors(frames: Frames) -> NDArray[np.uint8]:
     return out
 
 
-def blueprint(vehicle_ids: list[int], x_range: tuple[float, float], lanes: int) -> rrb.Blueprint:
+def blueprint(
+    vehicle_ids: list[int], x_range: tuple[float, float], lanes: int, ramps: int = 0
+) -> rrb.Blueprint:
     """Road view on top, one time-series view per quantity (and the events) below."""
     views: list[Any] = [
         rrb.TimeSeriesView(
@@ -305,7 +311,7 @@ def blueprint(vehicle_ids: list[int], x_range: tuple[float, float], lanes: int) 
         origin="/road",
         visual_bounds=rrb.VisualBounds2D(
             x_range=x_range,
-            y_range=(-LANE_WIDTH_M, max(lanes, 1) * LANE_WIDTH_M),
+            y_range=(-(ramps + 1) * LANE_WIDTH_M, max(lanes, 1) * LANE_WIDTH_M),
         ),
     )
     return rrb.Blueprint(
@@ -325,6 +331,12 @@ def _log_road(rec: rr.RecordingStream, frames: Frames, road_length_m: float) -> 
         [[0.0, (k - 0.5) * LANE_WIDTH_M], [road_length_m, (k - 0.5) * LANE_WIDTH_M]]
         for k in range(lanes + 1)
     ]
+    # An on-ramp's acceleration lane (lane -1 - r, drawn right of lane 0): its outer edge where
+    # vehicles drove on it.
+    for lane in sorted({int(v) for v in frames.lane[frames.lane < 0].tolist()}):
+        x = frames.position_m[frames.lane == lane]
+        y = (lane - 0.5) * LANE_WIDTH_M
+        strips.append([[float(x.min()) - CAR_WIDTH_M, y], [float(x.max()), y]])
     rec.log(
         "road/lanes",
         rr.LineStrips2D(strips, colors=[(90, 90, 90, 255)], radii=rr.Radius.ui_points(0.5)),
@@ -409,8 +421,9 @@ def render(run_dir: Path, out: Path | None = None) -> Path:
     if road_length_m is None:
         road_length_m = float(frames.position_m.max()) if frames.rows else 1000.0
     lanes = int(frames.lane.max()) + 1 if frames.rows else 1
+    ramps = max(-int(frames.lane.min()), 0) if frames.rows else 0
     vehicle_ids = sorted(set(frames.vehicle_id.tolist()))
-    bp = blueprint(vehicle_ids, (0.0, min(road_length_m, 600.0)), lanes)
+    bp = blueprint(vehicle_ids, (0.0, min(road_length_m, 600.0)), lanes, ramps)
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial")

@@ -16,13 +16,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from nodes.launcher import Launch
+from platoon.corridor_scenario import parse_any
 from platoon.metrics import format_table, moe
-from platoon.scenario import parse
-from platoon.sim import SimConfig, Simulation, planned_cav_ids
+from platoon.multilane import CorridorConfig, CorridorResult
+from platoon.sim import SimConfig
+from platoon.world import planned_cav_ids
 
 
 class RunError(Exception):
@@ -71,9 +72,7 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
     scenario_path = partial / "scenario.yaml"
     scenario_path.write_text(yaml.safe_dump(request.document, sort_keys=False))
     started = time.perf_counter()
-    if "corridor" in request.document:
-        summary = _corridor(request, partial)
-    elif request.mode == "embedded":
+    if request.mode == "embedded":
         summary = _embedded(config, partial)
     else:
         summary = _distributed(request, config, scenario_path, partial)
@@ -96,7 +95,14 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
 
 def _engine_summary(config: Any, result: Any, wall: float) -> dict[str, Any]:
     """summary.json of an in-process run (single-lane or corridor engine)."""
+    simulated_s = result.steps * config.model.step_s
+    extra = (
+        {"lane_changes": result.lane_changes, "missed_exits": result.missed_exits}
+        if isinstance(result, CorridorResult)
+        else {}
+    )
     return {
+        **extra,
         "seed": config.seed,
         "duration_s": config.duration_s,
         "step_s": config.model.step_s,
@@ -108,46 +114,24 @@ def _engine_summary(config: Any, result: Any, wall: float) -> dict[str, Any]:
         "takeovers": [],
         "moe": moe(result.trips),
         "wall_time_s": wall,
-        "real_time_factor": config.duration_s / wall if wall > 0 else None,
+        "simulated_s": simulated_s,
+        "real_time_factor": simulated_s / wall if wall > 0 else None,
         "vehicle_updates_per_s": result.vehicle_updates / wall if wall > 0 else None,
     }
 
 
-def _config(request: RunRequest) -> Any:
+def _config(request: RunRequest) -> SimConfig | CorridorConfig:
     """The validated configuration (single-lane, or a multi-lane corridor)."""
-    if "corridor" in request.document:
-        from platoon.corridor_scenario import parse_corridor
-
-        if request.mode != "embedded":
-            raise RunError(
-                "corridor scenarios run embedded only for now (--mode embedded): the "
-                "distributed runtime is single-lane"
-            )
-        return parse_corridor(request.document)
-    return parse(request.document)
+    return parse_any(request.document)
 
 
-def _corridor(request: RunRequest, run_dir: Path) -> dict[str, Any]:
-    """A multi-lane corridor run, embedded: the measures (no recording yet)."""
-    from platoon.multilane import CorridorSimulation
-
-    config = _config(request)
-    started = time.perf_counter()
-    result = CorridorSimulation(config).run()
-    wall = time.perf_counter() - started
-    summary = _engine_summary(config, result, wall)
-    summary.update(lane_changes=result.lane_changes, missed_exits=result.missed_exits)
-    return summary
-
-
-def _embedded(config: SimConfig, run_dir: Path) -> dict[str, Any]:
+def _embedded(config: SimConfig | CorridorConfig, run_dir: Path) -> dict[str, Any]:
     """The engine in-process, recording /clock and /world/state as the world node would."""
     from nodes.runfile import RUN_MCAP, RunWriter
-    from platoon.world import snapshot
+    from platoon.world import done, embedded_step, engine, snapshot
     from platoon_msgs_py import decode, qos, topics
 
-    sim = Simulation(config)
-    steps = round(config.duration_s / config.model.step_s)
+    sim = engine(config)
     started = time.perf_counter()
     with RunWriter(run_dir / RUN_MCAP) as writer:
         clock = writer.add_channel(
@@ -160,20 +144,18 @@ def _embedded(config: SimConfig, run_dir: Path) -> dict[str, Any]:
             decode.type_name("WorldState"),
             offered_qos_yaml=qos.offered_qos_yaml(qos.WORLD_STATE_QOS),
         )
-        for _ in range(steps):
+        while not done(sim):
             view = sim.begin_step()
-            stamp_ns = round(view.time_s * 1e9)
+            stamp_ns = round(sim.time_s * 1e9)
             writer.write(clock, stamp_ns, decode.encode_clock(stamp_ns))
             writer.write(state, stamp_ns, decode.encode_world_state(snapshot(sim, view), stamp_ns))
-            sim.form_platoons(view)
-            plan = sim.plan(view, np.ones(view.position_m.size, bool))
-            sim.finish_step(view, plan.accel_mps2)
+            embedded_step(sim, view)
     wall = time.perf_counter() - started
     return _engine_summary(config, sim.result(), wall)
 
 
 def _distributed(
-    request: RunRequest, config: SimConfig, scenario_path: Path, run_dir: Path
+    request: RunRequest, config: SimConfig | CorridorConfig, scenario_path: Path, run_dir: Path
 ) -> dict[str, Any]:
     launch = Launch(run_dir / "logs")
     scenario = str(scenario_path)

@@ -1,6 +1,11 @@
 """Traffic-world node: owns the road and sim time, drives every non-CAV, takes each CAV's beacon
 as that vehicle's state, senses for every CAV, detects collisions, books the paper's measures.
 
+The road is a single lane (`Simulation`) or a multi-lane corridor (`CorridorSimulation`); on a
+corridor the world also runs the arrivals at every origin and MOBIL lane changing for every
+vehicle, CAVs included (the tactical layer stays with the world; a CAV learns its lane and any
+gap-seeking speed cap from its sensing).
+
 Lockstep (default): step k + 1 starts only once the coordinator has decided step k and every live
 CAV has reported its state for step k + 1, so a run depends only on its scenario and seed. A CAV
 that does not answer within the timeout (or never came up) is taken over: the world drives it
@@ -38,9 +43,20 @@ from nodes.common import (
     spin_until,
 )
 from platoon.metrics import moe
-from platoon.sim import ReportedState, SimConfig, Simulation, StepView, planned_cav_ids
-from platoon.types import Beacon, EventKind, FormationStep, VehicleClass, WorldEvent
-from platoon.world import implausible, sensings, snapshot
+from platoon.multilane import CorridorConfig, CorridorResult
+from platoon.sim import ReportedState, SimConfig
+from platoon.types import Beacon, EventKind, FormationStep, VehicleClass, WorldEvent, WorldSnapshot
+from platoon.world import (
+    View,
+    done,
+    engine,
+    finish,
+    implausible,
+    planned_cav_ids,
+    sensings,
+    snapshot,
+    upcoming_cav_ids,
+)
 from platoon_msgs_py import topics
 from platoon_msgs_py.convert import (
     InvalidMessageError,
@@ -87,9 +103,11 @@ def dead_reckon(beacon: Beacon, at_s: float) -> ReportedState:
 
 
 class WorldNode(Node):
-    """The traffic world around one `Simulation`."""
+    """The traffic world around one engine (single-lane or corridor)."""
 
-    def __init__(self, config: SimConfig, mode: Mode, timeout_s: float, **kwargs: Any) -> None:
+    def __init__(
+        self, config: SimConfig | CorridorConfig, mode: Mode, timeout_s: float, **kwargs: Any
+    ) -> None:
         super().__init__("world", **kwargs)
         self.declare_parameter("mode", str(mode), describe("lockstep or realtime", read_only=True))
         self.declare_parameter(
@@ -100,11 +118,12 @@ class WorldNode(Node):
         self.config = config
         self.mode = mode
         self.timeout_s = float(self.get_parameter("cav_timeout_s").value)
-        self.sim = Simulation(config)
+        self.sim = engine(config)
         self.expected_cavs = set(planned_cav_ids(config))
         self.taken_over: set[int] = set()
         self.events: list[WorldEvent] = []
         self._hello: set[int] = set()
+        self._up: set[int] = set()  # CAV nodes seen ready
         self._beacons: dict[int, Beacon] = {}  # latest beacon per vehicle (lockstep: this step)
         self._beacon_seen_s: dict[int, float] = {}
         self._formation: dict[int, FormationStep] = {}
@@ -172,14 +191,16 @@ class WorldNode(Node):
         if kind in (EventKind.TAKEOVER, EventKind.COLLISION):
             self.get_logger().warning(f"{kind.name.lower()} of vehicle {vid}: {detail}")
 
-    def _publish_state(self, view: StepView) -> None:
+    def _publish_state(self, view: View) -> WorldSnapshot:
+        snap = snapshot(self.sim, view)
         clock = Clock()
-        clock.clock = Time(nanoseconds=round(view.time_s * 1e9)).to_msg()
+        clock.clock = Time(nanoseconds=round(snap.stamp_s * 1e9)).to_msg()
         self._clock_pub.publish(clock)
-        self._state_pub.publish(world_to_msg(snapshot(self.sim, view)))
+        self._state_pub.publish(world_to_msg(snap))
+        return snap
 
-    def _live_cavs(self, view: StepView) -> list[int]:
-        ids = view.vehicle_id[view.vehicle_class == VehicleClass.CAV].tolist()
+    def _live_cavs(self, snap: WorldSnapshot) -> list[int]:
+        ids = snap.vehicle_id[snap.vehicle_class == VehicleClass.CAV].tolist()
         return [v for v in ids if v not in self.taken_over]
 
     def _ready(self, vid: int) -> bool:
@@ -197,7 +218,7 @@ class WorldNode(Node):
         self.sim.take_over(vid)
         self._event(EventKind.TAKEOVER, vid, reason)
 
-    def _book_exits_and_collisions(self, before: StepView, collisions_before: int) -> None:
+    def _book_exits_and_collisions(self, before: WorldSnapshot, collisions_before: int) -> None:
         on_road = set(self.sim.vehicles["vehicle_id"].tolist())
         for vid, cls in zip(
             before.vehicle_id.tolist(), before.vehicle_class.tolist(), strict=True
@@ -223,9 +244,8 @@ class WorldNode(Node):
     # ---- the run ------------------------------------------------------------------------------
     def run_lockstep(self, executor: SingleThreadedExecutor) -> int:
         """Step to the end in lockstep; 0, or 1 if the coordinator stopped answering."""
-        steps = round(self.config.duration_s / self.config.model.step_s)
         self.started_wall_s = time.monotonic()
-        while self.sim.step_index < steps and rclpy.ok():
+        while not done(self.sim) and rclpy.ok():
             if not self._lockstep_step(executor):
                 return 1
         self.finished_wall_s = time.monotonic()
@@ -236,43 +256,45 @@ class WorldNode(Node):
         """One step: state out, the coordinator's decision in, sensing out, every beacon in."""
         self._admit(executor)
         view = self.sim.begin_step()
-        for vid in view.vehicle_id[view.vehicle_class == VehicleClass.CAV].tolist():
+        on_road = self.sim.vehicles
+        for vid in on_road["vehicle_id"][on_road["vehicle_class"] == VehicleClass.CAV].tolist():
             if vid not in self._hello and vid not in self.taken_over:
                 self.take_over(vid, "its node never came up")
-        self._publish_state(view)
-        if not spin_until(executor, lambda: view.step in self._formation, self.timeout_s):
-            self.get_logger().error(f"the coordinator did not answer step {view.step}")
+        snap = self._publish_state(view)
+        step = snap.step
+        if not spin_until(executor, lambda: step in self._formation, self.timeout_s):
+            self.get_logger().error(f"the coordinator did not answer step {step}")
             return False
-        formation = self._formation.pop(view.step)
+        formation = self._formation.pop(step)
         self.command_seq.update(zip(formation.vehicle_ids, formation.command_seqs, strict=True))
-        live = self._live_cavs(view)
-        for sensing in sensings(view, self.command_seq):
+        live = self._live_cavs(snap)
+        for sensing in sensings(self.sim, view, self.command_seq):
             if sensing.vehicle_id in live:
                 self._sensing_pub(sensing.vehicle_id).publish(sensing_to_msg(sensing))
         # Reliable, transient-local topics: nothing is re-sent; a node that does not answer in
         # time is down (or hung), and is taken over below.
         spin_until(
             executor,
-            lambda: all(self._reported_step(v) == view.step + 1 for v in live),
+            lambda: all(self._reported_step(v) == step + 1 for v in live),
             self.timeout_s,
         )
         reported = {}
-        index = {v: i for i, v in enumerate(view.vehicle_id.tolist())}
+        index = {v: i for i, v in enumerate(snap.vehicle_id.tolist())}
         for vid in live:
             beacon = self._beacons.get(vid)
-            if beacon is None or beacon.step != view.step + 1:
-                self.take_over(vid, f"no beacon for step {view.step + 1} in {self.timeout_s:g} s")
+            if beacon is None or beacon.step != step + 1:
+                self.take_over(vid, f"no beacon for step {step + 1} in {self.timeout_s:g} s")
                 continue
             i = index[vid]
             why = implausible(
-                float(view.position_m[i]),
-                float(view.speed_mps[i]),
+                float(snap.position_m[i]),
+                float(snap.speed_mps[i]),
                 beacon.position_m,
                 beacon.speed_mps,
                 self.config.model,
             )
             if why is not None:
-                self.take_over(vid, f"implausible state for step {view.step + 1}: {why}")
+                self.take_over(vid, f"implausible state for step {step + 1}: {why}")
                 continue
             reported[vid] = ReportedState(
                 beacon.position_m,
@@ -281,7 +303,7 @@ class WorldNode(Node):
                 beacon.role,
                 beacon.platoon_id,
             )
-        self._finish(view, reported)
+        self._finish(view, snap, reported)
         return True
 
     def _reported_step(self, vid: int) -> int:
@@ -290,13 +312,11 @@ class WorldNode(Node):
 
     def _admit(self, executor: SingleThreadedExecutor) -> None:
         """Lockstep: before a CAV enters, wait (sim time stands still) for its node to be up."""
-        pending = self.sim.pending_entry()
-        if pending is None or pending[1] != VehicleClass.CAV:
-            return
-        vid = pending[0]
-        if vid in self.expected_cavs:
-            self._sensing_pub(vid)
-            spin_until(executor, lambda: self._ready(vid), self.timeout_s)
+        for vid in upcoming_cav_ids(self.sim):
+            if vid in self.expected_cavs and vid not in self._up:
+                self._sensing_pub(vid)
+                if spin_until(executor, lambda v=vid: self._ready(v), self.timeout_s):
+                    self._up.add(vid)
 
     def wait_for_fleet(
         self, executor: SingleThreadedExecutor, timeout_s: float, recorder: bool
@@ -327,12 +347,10 @@ class WorldNode(Node):
             late = [v for v in missing if not self._ready(v)]
             self.get_logger().warning(f"CAV nodes not up after {timeout_s:g} s: {late}")
 
-    def _finish(self, view: StepView, reported: dict[int, ReportedState]) -> None:
+    def _finish(self, view: View, snap: WorldSnapshot, reported: dict[int, ReportedState]) -> None:
         collisions = self.sim.collisions
-        which = np.array([v not in reported for v in view.vehicle_id.tolist()], bool)
-        plan = self.sim.plan(view, which)
-        self.sim.finish_step(view, plan.accel_mps2, reported)
-        self._book_exits_and_collisions(view, collisions)
+        finish(self.sim, view, reported)
+        self._book_exits_and_collisions(snap, collisions)
 
     def _goodbye_all(self) -> None:
         """Tell every CAV node still waiting (on the road, or taken over) that the run is over."""
@@ -343,16 +361,15 @@ class WorldNode(Node):
     def run_realtime(self, executor: SingleThreadedExecutor) -> int:
         """Step on the wall clock: every tick, the latest beacon of each CAV is its state."""
         dt = self.config.model.step_s
-        steps = round(self.config.duration_s / dt)
         self.started_wall_s = time.monotonic()
         next_tick = self.started_wall_s
-        while self.sim.step_index < steps and rclpy.ok():
+        while not done(self.sim) and rclpy.ok():
             self._admit_realtime()
             view = self.sim.begin_step()
-            self._publish_state(view)
+            snap = self._publish_state(view)
             now = time.monotonic()
             reported = {}
-            for vid in self._live_cavs(view):
+            for vid in self._live_cavs(snap):
                 if vid not in self._hello and vid not in self._beacons:
                     self.take_over(vid, "its node never came up")
                     continue
@@ -366,11 +383,11 @@ class WorldNode(Node):
                     and seen is not None
                     and seen >= self._entered_at.get(vid, 0.0)
                 ):
-                    reported[vid] = dead_reckon(beacon, view.time_s + dt)
-            for s in sensings(view, self.command_seq):
+                    reported[vid] = dead_reckon(beacon, snap.stamp_s + dt)
+            for s in sensings(self.sim, view, self.command_seq):
                 if s.vehicle_id in reported or s.vehicle_id not in self.taken_over:
                     self._sensing_pub(s.vehicle_id).publish(sensing_to_msg(s))
-            self._finish(view, reported)
+            self._finish(view, snap, reported)
             next_tick += dt
             wait_s = next_tick - time.monotonic()
             if wait_s > 0.0:
@@ -380,17 +397,23 @@ class WorldNode(Node):
         return 0
 
     def _admit_realtime(self) -> None:
-        pending = self.sim.pending_entry()
-        if pending is not None and pending[1] == VehicleClass.CAV:
-            self._sensing_pub(pending[0])
-            self._entered_at[pending[0]] = time.monotonic()
+        for vid in upcoming_cav_ids(self.sim):
+            self._sensing_pub(vid)
+            self._entered_at[vid] = time.monotonic()
 
     # ---- results ------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         """The run's measures and bookkeeping (summary.json)."""
         result = self.sim.result()
         wall = self.finished_wall_s - self.started_wall_s
+        simulated_s = result.steps * self.config.model.step_s
+        extra = (
+            {"lane_changes": result.lane_changes, "missed_exits": result.missed_exits}
+            if isinstance(result, CorridorResult)
+            else {}
+        )
         return {
+            **extra,
             "mode": str(self.mode),
             "seed": self.config.seed,
             "duration_s": self.config.duration_s,
@@ -405,7 +428,8 @@ class WorldNode(Node):
             "moe": moe(result.trips),
             "wall_time_s": wall,
             "v2v_latency_ms": _percentiles(self._latency_ns),
-            "real_time_factor": self.config.duration_s / wall if wall > 0 else None,
+            "simulated_s": simulated_s,
+            "real_time_factor": simulated_s / wall if wall > 0 else None,
         }
 
 

@@ -21,6 +21,7 @@ from platoon.lanechange import LaneChange
 from platoon.multilane import PAPER_CONFIGURATIONS, CorridorConfig, LanePolicy, PlatoonPolicy
 from platoon.params import kmh
 from platoon.scenario import SPEC_PLATOONING, Num, ScenarioError, _number, _section, parse
+from platoon.sim import SimConfig
 
 _LC = LaneChange()
 
@@ -254,17 +255,35 @@ def parse_corridor(raw: Any) -> CorridorConfig:
     )
 
 
-def load_corridor(path: str | Path) -> CorridorConfig:
-    """Read and validate a corridor scenario file."""
+def _read(path: str | Path) -> Any:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(str(p), f"cannot read: {exc.strerror or exc}") from None
     try:
-        raw = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ScenarioError(str(p), f"not valid YAML{where}") from None
-    return parse_corridor(raw)
+
+
+def load_corridor(path: str | Path) -> CorridorConfig:
+    """Read and validate a corridor scenario file."""
+    return parse_corridor(_read(path))
+
+
+def is_corridor(raw: Any) -> bool:
+    """A corridor scenario document (it has a `corridor` section), else a single-lane one."""
+    return isinstance(raw, Mapping) and "corridor" in raw
+
+
+def parse_any(raw: Any) -> SimConfig | CorridorConfig:
+    """A single-lane or corridor scenario document, validated."""
+    return parse_corridor(raw) if is_corridor(raw) else parse(raw)
+
+
+def load_any(path: str | Path) -> SimConfig | CorridorConfig:
+    """Read and validate a single-lane or corridor scenario file."""
+    return parse_any(_read(path))

@@ -158,14 +158,10 @@ class RunResult:
         return float(getattr(self, name))
 
 
-def run_task(base: CorridorConfig, tasks: Sequence[Task]) -> list[RunResult]:
-    """Run one (case, seed) of a study on the base scenario (in a worker process) and give a
-    result per drag switch of `tasks` (all of that case and seed): the switch changes only the
-    fuel booked, so one simulation books both (`fuel_l` off, `fuel_drag_on_l` on)."""
-    started = time.perf_counter()
-    task = tasks[0]
+def task_config(base: CorridorConfig, task: Task) -> CorridorConfig:
+    """The run of a (case, seed) on the base scenario (drag off: one run books both fuels)."""
     model = replace(base.model, fuel=replace(base.model.fuel, drag_reduction=False))
-    config = replace(
+    return replace(
         base,
         model=model,
         seed=task.seed,
@@ -173,7 +169,14 @@ def run_task(base: CorridorConfig, tasks: Sequence[Task]) -> list[RunResult]:
         policy=PAPER_CONFIGURATIONS[task.case.configuration],
         record_trajectories=False,
     )
-    result = CorridorSimulation(config).run()
+
+
+def run_task(base: CorridorConfig, tasks: Sequence[Task]) -> list[RunResult]:
+    """Run one (case, seed) of a study on the base scenario (in a worker process) and give a
+    result per drag switch of `tasks` (all of that case and seed): the switch changes only the
+    fuel booked, so one simulation books both (`fuel_l` off, `fuel_drag_on_l` on)."""
+    started = time.perf_counter()
+    result = CorridorSimulation(task_config(base, tasks[0])).run()
     wall_s = time.perf_counter() - started
     trips = result.trips
     everyone = moe(trips)["all"]

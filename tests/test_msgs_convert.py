@@ -60,6 +60,7 @@ def ros() -> SimpleNamespace:
 # --- strategies --------------------------------------------------------------------------------
 
 u8 = st.integers(0, 2**8 - 1)
+i8 = st.integers(-(2**7), 2**7 - 1)  # lanes: negative ones are on-ramps
 u16 = st.integers(0, 2**16 - 1)
 u32 = st.integers(0, 2**32 - 1)
 u64 = st.integers(0, 2**64 - 1)
@@ -71,7 +72,7 @@ stamps = st.integers(0, 2**50).map(lambda ns: ns / 1_000_000_000)
 beacons = st.builds(
     Beacon,
     vehicle_id=u32,
-    lane=u8,
+    lane=i8,
     position_m=f64,
     speed_mps=f64,
     accel_mps2=f64,
@@ -100,6 +101,8 @@ sensings = st.builds(
     hold_speed_mps=f64,
     command_seq=u32,
     on_road=st.booleans(),
+    own_lane=i8,
+    speed_cap_mps=st.one_of(st.just(float("inf")), f64),
 )
 commands = st.builds(
     Command,
@@ -160,7 +163,7 @@ def worlds(draw: st.DrawFn) -> WorldSnapshot:
         collisions=draw(u32),
         vehicle_id=ints(u32),
         vehicle_class=ints(st.sampled_from([int(c) for c in VehicleClass])),
-        lane=ints(u8),
+        lane=ints(i8),
         position_m=floats(f64),
         speed_mps=floats(f64),
         accel_mps2=floats(f64),
@@ -449,7 +452,7 @@ def test_world_arrays_are_typed_for_rclpy(ros: SimpleNamespace) -> None:
     assert codes == {
         "vehicle_id": "I",
         "vehicle_class": "B",
-        "lane": "B",
+        "lane": "b",
         "position_m": "d",
         "speed_mps": "d",
         "accel_mps2": "d",
@@ -532,7 +535,7 @@ def test_beacon_to_msg_rejects_non_finite(ros: SimpleNamespace, field: str, bad:
 @pytest.mark.parametrize(
     ("obj", "to_msg", "where"),
     [
-        (replace(BEACON, lane=256), convert.beacon_to_msg, "Beacon.lane"),
+        (replace(BEACON, lane=128), convert.beacon_to_msg, "Beacon.lane"),
         (replace(BEACON, vehicle_id=-1), convert.beacon_to_msg, "Beacon.vehicle_id"),
         (replace(BEACON, platoon_index=2**16), convert.beacon_to_msg, "Beacon.platoon_index"),
         (replace(BEACON, role=9), convert.beacon_to_msg, "Beacon.role"),
@@ -585,7 +588,7 @@ def test_to_msg_rejects(ros: SimpleNamespace, obj: Any, to_msg: Any, where: str)
         ("position_m", np.array([1.0, np.nan, 3.0, 4.0]), "position_m[1]"),
         ("length_m", np.array([4.5, 4.5, 4.5, np.inf]), "length_m[3]"),
         ("vehicle_id", np.array([1, 2, 2**32, 4]), "vehicle_id[2]"),
-        ("lane", np.array([0, -1, 0, 0]), "lane[1]"),
+        ("lane", np.array([0, 128, 0, 0]), "lane[1]"),
         ("role", np.array([0, 1, 7, 0]), "role[2]"),
         ("vehicle_class", np.array([0, 1, 2, 0]), "vehicle_class[2]"),
         ("speed_mps", np.array([1.0, 2.0]), "speed_mps"),

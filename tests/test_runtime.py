@@ -340,3 +340,85 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
 
     replies = [b for b in got if decode.deserialize(b, "platoon_msgs/msg/V2VBeacon").seq > 0]
     assert replies == recorded
+
+
+# ---- multi-lane corridors -----------------------------------------------------------------------
+
+
+def tiny_corridor(directory: Path) -> Path:
+    """corridor_small.yaml cut down to 2 km (4 links, the on-ramp on link 1, the off-ramp at the
+    end of link 2) and 30 s of demand: lanes, a ramp merge, an exit, lane changes and per-link
+    platoons on two lanes, in about 30 s of wall time distributed."""
+    import yaml
+
+    doc = yaml.safe_load(Path("scenarios/corridor_small.yaml").read_text())
+    doc["name"] = "corridor_tiny"
+    doc["duration_s"] = 100
+    doc["demand"]["until_s"] = 30
+    doc["corridor"]["links"] = 4
+    doc["corridor"]["off_ramps"] = [{"name": "off2", "link": 2}]
+    for od in doc["demand"]["od"]:
+        od["to"] = "off2" if od["to"] == "off3" else od["to"]
+    path = directory / "corridor_tiny.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def corridor_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """(lockstep, embedded) runs of the tiny corridor; 14 CAVs in two CAV processes."""
+    out = tmp_path_factory.mktemp("corridor")
+    scenario = str(tiny_corridor(out))
+    args = ["run", scenario, "--out", str(out), "--no-render"]
+    lockstep = run_dir_of(platoon([*args, "--cavs-per-process", "7"]).stdout)
+    local = run_dir_of(platoon([*args, "--mode", "embedded"]).stdout)
+    return lockstep, local
+
+
+def test_corridor_lockstep_run_equals_embedded_run(corridor_runs: tuple[Path, Path]) -> None:
+    """Every /world/state of the distributed corridor run (world, coordinator and CAV nodes in
+    processes) equals the embedded engine's, field by field, and so do the measures."""
+    lockstep, local = corridor_runs
+    fields = (
+        "vehicle_id", "vehicle_class", "lane", "position_m", "speed_mps", "accel_mps2",
+        "length_m", "platoon_id", "role", "fuel_rate_lps",
+    )  # fmt: skip
+    distributed = [m for _, _, m, _ in messages(lockstep, "/world/state")]
+    embedded_states = [m for _, _, m, _ in messages(local, "/world/state")]
+    assert len(distributed) == len(embedded_states) > 900
+    lanes, roles = set(), set()
+    for a, b in zip(embedded_states, distributed, strict=True):
+        assert (a.step, a.collisions, a.header.stamp.sec, a.header.stamp.nanosec) == (
+            b.step,
+            b.collisions,
+            b.header.stamp.sec,
+            b.header.stamp.nanosec,
+        )
+        for name in fields:
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (a.step, name)
+        lanes.update(int(v) for v in b.lane)
+        roles.update(int(v) for v in b.role)
+    assert -1 in lanes and {0, 1, 2} <= lanes  # the ramp and all three lanes were used
+    assert 2 in roles  # platoons formed
+    ours, theirs = (json.loads((r / "summary.json").read_text()) for r in (lockstep, local))
+    assert ours["collisions"] == 0 and ours["takeovers"] == []
+    assert ours["vehicles"] == theirs["vehicles"] > 20
+    assert ours["lane_changes"] == theirs["lane_changes"] > 0
+    for group in ("all", "cav", "non_cav"):
+        for key, value in theirs["moe"][group].items():
+            assert ours["moe"][group][key] == pytest.approx(value, rel=1e-12, abs=1e-12)
+
+
+def test_corridor_recording_replays_and_renders(corridor_runs: tuple[Path, Path]) -> None:
+    """Beacons carry the lane; the world's sensing tells a ramp CAV its lane; render draws it."""
+    lockstep, _ = corridor_runs
+    beacon_lanes = {int(m.lane) for _, _, m, _ in messages(lockstep, "/v2v/beacons")}
+    assert -1 in beacon_lanes and 2 in beacon_lanes
+    walls = [
+        m
+        for _, _, m, _ in messages(lockstep, "/vehicle_")
+        if hasattr(m, "own_lane") and m.valid and m.ahead_id == 0
+    ]
+    assert walls and all(m.own_lane < 0 for m in walls)  # the acceleration lane's end
+    proc = platoon(["render", str(lockstep)])
+    assert (lockstep / "run.rrd").stat().st_size > 10_000, proc.stdout
