@@ -275,6 +275,9 @@ def fake_msg(obj: Any) -> SimpleNamespace:
         ns.role = int(obj.role)
     if isinstance(obj, (Command, WorldEvent)):
         ns.kind = int(obj.kind)
+    if isinstance(obj, Sensing):  # the wire's form of "no cap" (inf)
+        ns.speed_capped = obj.speed_cap_mps != math.inf
+        ns.speed_cap_mps = obj.speed_cap_mps if ns.speed_capped else 0.0
     return ns
 
 
@@ -306,6 +309,11 @@ CARRIES = {
 }
 
 
+#: Message fields with no dataclass field of their own: Sensing.speed_capped carries whether
+#: speed_cap_mps is finite (the core's "no cap" is inf; floats on the wire are finite).
+WIRE_ONLY = {"Sensing": {"speed_capped"}}
+
+
 def test_every_dataclass_field_has_a_message_field() -> None:
     """Drift check against platoon.types: no dataclass field is dropped on the wire."""
     assert set(CARRIES) == set(decode.MSG_NAMES)
@@ -314,7 +322,8 @@ def test_every_dataclass_field_has_a_message_field() -> None:
         msg_fields = {f for f, _ in store.fielddefs[decode.type_name(name)][1]}
         data_fields = {f.name for f in fields(cls)} - {"stamp_s"}
         assert data_fields <= msg_fields, f"{name} lacks {sorted(data_fields - msg_fields)}"
-        assert msg_fields - data_fields == {"header"}, f"{name}: {msg_fields - data_fields}"
+        wire_only = {"header"} | WIRE_ONLY.get(name, set())
+        assert msg_fields - data_fields == wire_only, f"{name}: {msg_fields - data_fields}"
 
 
 @pytest.mark.ros

@@ -422,3 +422,20 @@ def test_corridor_recording_replays_and_renders(corridor_runs: tuple[Path, Path]
     assert walls and all(m.own_lane < 0 for m in walls)  # the acceleration lane's end
     proc = platoon(["render", str(lockstep)])
     assert (lockstep / "run.rrd").stat().st_size > 10_000, proc.stdout
+
+
+@pytest.mark.slow
+def test_study_sample_check_agrees(tmp_path: Path) -> None:
+    """`platoon study check`: a study's samples give the same measures distributed."""
+    scenario = tiny_corridor(tmp_path)
+    report = tmp_path / "check.json"
+    proc = platoon(
+        ["study", "check", "--scenario", str(scenario), "--samples", "E:1", "none:2",
+         "--cavs-per-process", "7", "--json", str(report)],
+        timeout_s=600,
+    )  # fmt: skip
+    rows = json.loads(report.read_text())
+    assert [r["agree"] for r in rows] == [True, True], proc.stdout
+    for row in rows:
+        for pair in row["measures"].values():
+            assert pair["distributed"] == pytest.approx(pair["embedded"], rel=1e-9)
