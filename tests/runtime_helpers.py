@@ -60,10 +60,21 @@ def run_dir_of(output: str) -> Path:
     return Path(match.group(1))
 
 
+def canonical(raw: bytes, msgtype: str) -> bytes:
+    """The message's CDR with zero alignment padding: the bytes every writer agrees on.
+
+    CDR leaves the content of padding bytes open, and rclpy's serializer does not always zero
+    them (seen after int8 sequences), so byte-for-byte comparisons use these bytes.
+    """
+    return decode.serialize(decode.deserialize(raw, msgtype), msgtype)
+
+
 def messages(run_dir: Path, topic_prefix: str = "") -> Iterator[tuple[str, int, Any, bytes]]:
-    """(topic, log time ns, decoded message, raw bytes) of a recording, in log-time order."""
+    """(topic, log time ns, decoded message, canonical CDR bytes) of a recording, in log-time
+    order."""
     store = decode.typestore()
     with AnyReader([run_dir], default_typestore=store) as reader:
         connections = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
         for connection, timestamp, raw in reader.messages(connections=connections):
-            yield connection.topic, timestamp, reader.deserialize(raw, connection.msgtype), raw
+            message = reader.deserialize(raw, connection.msgtype)
+            yield connection.topic, timestamp, message, canonical(raw, connection.msgtype)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from runtime_helpers import messages, platoon, run_dir_of
+from runtime_helpers import canonical, messages, platoon, run_dir_of
 
 from platoon.metrics import moe
 from platoon.scenario import load
@@ -59,7 +59,7 @@ def test_lockstep_run_equals_embedded_run(lockstep_run: Path) -> None:
             )
 
 
-def test_embedded_recording_has_the_same_world_states_byte_for_byte(
+def test_embedded_recording_has_the_same_world_states_byte_for_byte(  # canonical CDR
     lockstep_run: Path, tmp_path: Path
 ) -> None:
     embedded_run = run_dir_of(
@@ -338,7 +338,8 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
         rclpy.shutdown(context=context)
     from platoon_msgs_py import decode
 
-    replies = [b for b in got if decode.deserialize(b, "platoon_msgs/msg/V2VBeacon").seq > 0]
+    beacon = "platoon_msgs/msg/V2VBeacon"
+    replies = [canonical(b, beacon) for b in got if decode.deserialize(b, beacon).seq > 0]
     assert replies == recorded
 
 
