@@ -59,7 +59,7 @@ def test_lockstep_run_equals_embedded_run(lockstep_run: Path) -> None:
             )
 
 
-def test_embedded_recording_has_the_same_world_states_byte_for_byte(  # canonical CDR
+def test_embedded_recording_has_the_same_world_states_byte_for_byte(
     lockstep_run: Path, tmp_path: Path
 ) -> None:
     embedded_run = run_dir_of(
