@@ -57,6 +57,7 @@ SPEC_LANE_CHANGE: dict[str, Any] = {
     "exit_lookahead_m_per_lane": Num(_LC.exit_lookahead_m_per_lane, lo=0.0, hi=5000.0),
     "merge_after_m": Num(_LC.merge_after_m, lo=0.0, hi=1000.0),
     "seek_speed_delta_mps": Num(_LC.seek_speed_delta_mps, lo=0.0, hi=20.0),
+    "yield_lookback": Num(_LC.yield_lookback, lo=0.0, hi=20.0, integer=True),
 }
 SECTIONS = (
     "name",
@@ -239,7 +240,9 @@ def parse_corridor(raw: Any) -> CorridorConfig:
     demand_raw = _mapping(raw.get("demand"), "demand")
     demand = _section({k: v for k, v in demand_raw.items() if k != "od"}, "demand", SPEC_DEMAND)
     od = _od(demand_raw.get("od"), corridor)
-    lane_change = LaneChange(**_section(raw.get("lane_change"), "lane_change", SPEC_LANE_CHANGE))
+    lc_raw = _section(raw.get("lane_change"), "lane_change", SPEC_LANE_CHANGE)
+    lc_raw["yield_lookback"] = int(lc_raw["yield_lookback"])
+    lane_change = LaneChange(**lc_raw)
     return CorridorConfig(
         model=base.model,
         corridor=corridor,

@@ -20,8 +20,10 @@ Safety (all must hold, else no change):
 - a minimum bumper gap to both.
 
 Mandatory changes (merge from an acceleration lane, move right for an exit, a CAV towards its
-platooning lanes) skip the incentive but never the safety criterion. At most one change per
-vehicle per step; no two vehicles into the same gap (`resolve_conflicts`).
+platooning lanes) skip the incentive but never the safety criterion. A merge that finds no gap
+is helped by cooperative yielding (Hidas 2005, `CorridorSimulation._yield_to_mergers`): a lane-0
+vehicle behind takes the merging vehicle as a virtual leader until the gap passes these tests.
+At most one change per vehicle per step; no two vehicles into the same gap (`resolve_conflicts`).
 """
 
 from __future__ import annotations
@@ -72,6 +74,10 @@ class LaneChange:
     #: along the target lane to the next gap; a larger difference would need a longer gap behind
     #: (v_n^2 - v_c^2 <= 2 B (s - s_j)) than 0.6 s platoons have [assumed]
     seek_speed_delta_mps: float = 1.0
+    #: cooperative merging (Hidas 2005, see `CorridorSimulation._yield_to_mergers`): a lane-0
+    #: vehicle yields to an on-ramp vehicle that has not merged yet; the yielder is the nearest
+    #: of this many lane-0 vehicles behind it that can do so safely (0: no yielding) [assumed]
+    yield_lookback: int = 3
 
 
 def mobil_incentive_mps2(

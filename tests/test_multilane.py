@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from platoon.control import safe_speed_mps
 from platoon.corridor import Corridor, OdFlow, OffRamp, OnRamp
 from platoon.corridor_scenario import load_corridor, parse_corridor
 from platoon.lanechange import (
@@ -170,6 +171,63 @@ def test_a_ramp_vehicle_waits_at_the_end_for_a_gap() -> None:
     assert sim.collisions == 0
 
 
+def saturated_merge(yield_lookback: int) -> CorridorConfig:
+    """Two lanes near capacity and a heavy on-ramp: the merge is oversaturated."""
+    return CorridorConfig(
+        corridor=Corridor((400.0,) * 4, lanes=2, on_ramps=(OnRamp("on1", 1, 200.0),)),
+        od=(OdFlow("start", "end", 3600.0), OdFlow("on1", "end", 1500.0)),
+        duration_s=180.0,
+        lane_change=LaneChange(yield_lookback=yield_lookback),
+        record_trajectories=True,
+    )
+
+
+def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> None:
+    """Cooperative merging (Hidas 2005): lane-0 vehicles slow down for the ramp vehicles, so the
+    ramp's own queue (the vertical one) stays short and the main lane queues instead; no yield
+    ever breaks the guard's invariant."""
+    cfg = saturated_merge(3)
+    sim = CorridorSimulation(cfg)
+    steps = round(cfg.duration_s / cfg.model.step_s)
+    m = sim.model
+    b, sj = -sim.planner.min_accel_mps2, m.road.jam_spacing_m
+    yielded = 0
+    for _ in range(steps):
+        nb = sim.begin_step()
+        s = sim._v
+        # Every yielder keeps the guard's invariant behind the ramp vehicle it yields to and
+        # behind its real leader (to rounding: the engine's own 1e-6 m/s slack aside).
+        x, v = s["position_m"], s["speed_mps"]
+        y = np.flatnonzero(nb.yields_to >= 0)
+        yielded += y.size
+        r, lead = nb.yields_to[y], nb.leader[y]
+        assert np.all(s["lane"][y] == 0) and np.all(s["lane"][r] < 0)
+        assert np.all(x[r] > x[y])
+        assert np.all(can_brake_fully(v[y], x[r] - x[y], v[r], b, sj, DT))
+        assert np.all(can_brake_fully(v[y], nb.spacing_m[y], nb.ahead_speed_mps[y], b, sj, DT))
+        real = lead >= 0
+        v_safe = safe_speed_mps(v[y][real], (x[lead] - x[y])[real], v[lead][real], b, sj, DT)
+        assert np.all(v_safe >= np.maximum(v[y][real] - b * DT, 0.0) - 1e-3)
+        sim.form_platoons(nb)
+        sim.finish_step(nb, sim.plan(nb))
+    result = sim.result()
+    assert result.collisions == 0 and yielded > 0
+    ramp_trips = result.trips[result.trips["origin"] == 1]
+    assert ramp_trips.size > 20
+    traj = result.trajectories
+    assert traj["position_m"][traj["lane"] < 0].max() < sim.corridor.ramp_end_m[0]
+    # Without yielding the ramp waits at its origin (fewer of its vehicles get through); with
+    # it, lane 0 upstream of the merge slows down instead.
+    _, without = run(saturated_merge(0))
+    assert without.collisions == 0
+    assert ramp_trips.size > 1.5 * np.count_nonzero(without.trips["origin"] == 1)
+    assert result.queued_at_end < without.queued_at_end
+    upstream = (traj["lane"] == 0) & (traj["position_m"] > 300.0) & (traj["position_m"] < 600.0)
+    w_traj = without.trajectories
+    w_up = (w_traj["lane"] == 0) & (w_traj["position_m"] > 300.0) & (w_traj["position_m"] < 600.0)
+    assert traj["speed_mps"][upstream].mean() < w_traj["speed_mps"][w_up].mean() - 2.0
+
+
 def test_moderate_demand_every_exit_is_taken() -> None:
     corridor = Corridor((500.0,) * 6, lanes=4, off_ramps=(OffRamp("off2", 2), OffRamp("off4", 4)))
     for name in ("none", "E"):
@@ -200,7 +258,7 @@ def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> Corridor
         corridor=corridor,
         od=(OdFlow("start", "end", 4200.0),),
         cav_share=0.8,
-        duration_s=150.0,
+        duration_s=180.0,
         policy=policy,
         record_trajectories=True,
         seed=3,
@@ -249,7 +307,7 @@ def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
     corridor = Corridor((400.0,) * 5, lanes=3)
     base = CorridorConfig(
         corridor=corridor, od=(OdFlow("start", "end", 4200.0),), cav_share=0.8,
-        duration_s=150.0, policy=policy, record_trajectories=True, seed=3,
+        duration_s=180.0, policy=policy, record_trajectories=True, seed=3,
     )  # fmt: skip
     model = base.model
     on_model = replace(model, fuel=replace(model.fuel, drag_reduction=True))
@@ -303,7 +361,7 @@ def test_every_arrival_is_accounted_for_and_delay_is_eq_18() -> None:
             OdFlow("start", "off2", 600.0),
             OdFlow("on1", "end", 600.0),
         ),
-        duration_s=150.0,
+        duration_s=180.0,
     )
     sim, result = run(config)
     assert result.arrived == result.trips.size + result.on_road_at_end + result.queued_at_end
