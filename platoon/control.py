@@ -23,9 +23,9 @@ from platoon.carfollowing import (
 from platoon.dynamics import (
     FloatArray,
     coast_accel_mps2,
-    max_accel_mps2,
     min_accel_mps2,
     resistance_n,
+    throttle_accel_mps2,
 )
 from platoon.params import Controller, FollowerSteadyState, Model
 
@@ -134,7 +134,8 @@ class MotionPlanner:
         veh, road, dt = m.vehicle, m.road, m.step_s
         v = speed_mps
         resist_n = resistance_n(v, veh, road)  # once, for both bounds
-        a_max = max_accel_mps2(v, veh, road, resist_n)
+        # Eq 5's a_max at the throttle level gamma: the enhanced RPA's a(gamma) (models.md s1).
+        a_max = throttle_accel_mps2(v, veh, road, resist_n)
         a_coast = coast_accel_mps2(v, veh, road, resist_n)
 
         # Eq 10 terms from the predicted spacing and the predicted speed of the vehicle ahead.

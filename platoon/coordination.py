@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from platoon.control import FAR_SPACING_M
-from platoon.formation import FormationState, formation_error_m, platoon_index, update_formation
+from platoon.formation import FormationState, platoon_index, update_formation
 from platoon.multilane import CorridorConfig, CorridorSimulation
 from platoon.params import Model
 from platoon.sim import SimConfig
@@ -119,19 +119,15 @@ class Coordinator:
             state = FormationState(
                 role[idx], pid[idx], join_since[idx], retry_at[idx], self.next_platoon_id
             )
-            error = formation_error_m(
-                spacing, vs, is_cav[idx], m.road.jam_spacing_m, m.controller.time_gap_s
-            )
             update_formation(
                 state,
                 now_s,
                 is_cav[idx],
                 ahead,
                 spacing,
-                error,
+                vs,
                 ahead_v,
-                self.catchup_speed_mps,
-                m.platooning,
+                m,
             )
             self.next_platoon_id = state.next_platoon_id
             role[idx], pid[idx] = state.role, state.platoon_id

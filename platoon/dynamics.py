@@ -1,4 +1,5 @@
-"""Vehicle dynamics bounds: tractive force, resistances, a_max and a_min (paper eqs 1-6).
+"""Vehicle dynamics bounds: tractive force, resistances, a_max and a_min (paper eqs 1-6), and the
+throttle-level acceleration a(gamma) that vehicles speed up with (models.md s1).
 
 Corrected as in models.md section 1: eq 1 with P in kW and v in km/h (= eta_d P[W] / v[m/s]),
 eq 3 with the missing /1000, eq 6 with the grade adding to (not scaling) the braking force.
@@ -63,12 +64,21 @@ def resistance_n(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArr
     )
 
 
-def max_accel_mps2(
+def max_accel_mps2(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArray:
+    """Eq 5: a_max = (F - R_a - R_r - R_g) / m."""
+    return (
+        tractive_force_n(speed_mps, vehicle, road) - resistance_n(speed_mps, vehicle, road)
+    ) / vehicle.mass_kg
+
+
+def throttle_accel_mps2(
     speed_mps: ArrayLike, vehicle: Vehicle, road: Road, resist_n: ArrayLike | None = None
 ) -> FloatArray:
-    """Eq 5: a_max = (F - R_a - R_r - R_g) / m (`resist_n`: `resistance_n`, if already known)."""
+    """The enhanced RPA's a(gamma) = (gamma F - R) / m at the vehicle's throttle level gamma
+    (models.md s1; `Vehicle.throttle`): the acceleration it speeds up with; eq 5 at gamma = 1."""
     r = resistance_n(speed_mps, vehicle, road) if resist_n is None else np.asarray(resist_n)
-    return np.asarray((tractive_force_n(speed_mps, vehicle, road) - r) / vehicle.mass_kg)
+    force_n = vehicle.throttle * tractive_force_n(speed_mps, vehicle, road)
+    return np.asarray((force_n - r) / vehicle.mass_kg)
 
 
 def coast_accel_mps2(

@@ -4,8 +4,8 @@ A pure function over the vehicles of one lane ordered front to back, so the embe
 coordinator node apply the same rules. Rules, all parameters in `Platooning`:
 - a CAV not in a platoon of two or more (new, or leading alone) joins the platoon of the CAV just
   ahead if that one is within `join_range_m`, its platoon has room (`max_size`, joiners count),
-  and the catch-up can succeed: the spacing error is at most what catch-up speed gains on the
-  vehicle ahead in `catchup_max_s` (otherwise every far CAV would start joins doomed to time out);
+  and the catch-up can succeed within `catchup_max_s` (`join_reach_m`: otherwise far or slow
+  CAVs would start joins doomed to time out, each a burst of throttle for nothing);
 - a joiner may drive at `catchup_speed_factor` v_f; within `join_tolerance_m` of its desired
   spacing it is a follower; after `catchup_max_s` it leads a new platoon of its own and waits as
   long again before it tries to join once more;
@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from platoon.params import Platooning
+from platoon.dynamics import throttle_accel_mps2
+from platoon.params import Model
 from platoon.types import Role
 
 IntArray = NDArray[np.int64]
@@ -57,6 +58,38 @@ def formation_error_m(
     return np.where(is_cav, spacing_m - jam_spacing_m - time_gap_s * speed_mps, np.inf)
 
 
+def join_reach_m(speed_mps: FloatArray, ahead_speed_mps: FloatArray, model: Model) -> FloatArray:
+    """The largest spacing error (eq 11, at the joiner's speed) that a join can close to within
+    `join_tolerance_m` in `catchup_max_s` T [derived, ideal vehicle under eq 13 and its caps].
+
+    A join is the paper's catch-up: the joiner speeds up at a(gamma) to the catch-up speed v_c
+    (t1 = (v_c - v) / a, gaining d1 = (v_c^2 - v^2) / (2 a) - v_a t1 on the vehicle ahead at
+    v_a), closes at dv = v_c - v_a until eq 13 stops asking for speed (e1 = dv / lambda), then
+    the error decays as e1 exp(-lambda t) (t3 = ln(e1 / tol) / lambda): it closes
+    h dv + d1 + e1 + dv (T - t1 - t3), plus h (v_a - v) at its own speed. A joiner too slow to
+    reach v_c in time gets a negative reach and does not start; -inf where v_c <= v_a.
+    """
+    rules, ctrl, road = model.platooning, model.controller, model.road
+    v = np.asarray(speed_mps, dtype=np.float64)
+    va = np.asarray(ahead_speed_mps, dtype=np.float64)
+    vc = rules.catchup_speed_factor * road.free_speed_mps
+    lam, h, tol, t_max = (
+        ctrl.gain_per_s,
+        ctrl.time_gap_s,
+        rules.join_tolerance_m,
+        rules.catchup_max_s,
+    )
+    u = np.minimum(v, vc)
+    accel = np.maximum(throttle_accel_mps2(u, model.vehicle, road), 0.1)
+    dv = vc - va
+    e1 = np.maximum(dv / lam, tol)
+    t1 = (vc - u) / accel
+    d1 = (vc * vc - u * u) / (2.0 * accel) - va * t1
+    t3 = np.log(e1 / tol) / lam
+    reach = h * dv + d1 + e1 + dv * (t_max - t1 - t3) + h * (va - v)
+    return np.where(dv > 0.0, reach, -np.inf)
+
+
 def platoon_index(platoon_id: IntArray) -> IntArray:
     """Each vehicle's place in its platoon (0 = leader), counting runs of equal ids front first."""
     index = np.zeros(platoon_id.size, np.int64)
@@ -72,12 +105,16 @@ def update_formation(
     is_cav: BoolArray,
     ahead: IntArray,
     spacing_m: FloatArray,
-    spacing_error_m: FloatArray,
+    speed_mps: FloatArray,
     ahead_speed_mps: FloatArray,
-    catchup_speed_mps: float,
-    rules: Platooning,
+    model: Model,
 ) -> None:
-    """Apply the formation rules once; `ahead[i]` is the index of the vehicle ahead or -1."""
+    """Apply the formation rules once; `ahead[i]` is the index of the vehicle ahead or -1
+    (`spacing_m` and `ahead_speed_mps` then FAR_SPACING_M and the own speed)."""
+    rules = model.platooning
+    spacing_error_m = formation_error_m(
+        spacing_m, speed_mps, is_cav, model.road.jam_spacing_m, model.controller.time_gap_s
+    )
     role, pid = state.role, state.platoon_id
     has_ahead = ahead >= 0
     ahead_pid = np.where(has_ahead, pid[np.maximum(ahead, 0)], -1)
@@ -120,7 +157,7 @@ def update_formation(
         & (role[j_all] != Role.NONE)
         & (spacing_m <= rules.join_range_m)
         & (size[pid[j_all]] < rules.max_size)
-        & (spacing_error_m <= (catchup_speed_mps - ahead_speed_mps) * rules.catchup_max_s)
+        & (spacing_error_m <= join_reach_m(speed_mps, ahead_speed_mps, model))
     )
     for i in np.flatnonzero(fresh | (alone & may_join & (now_s >= state.retry_at_s))):
         j = ahead[i]

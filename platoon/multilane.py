@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from platoon.control import FAR_SPACING_M, MotionPlanner, integrate, spacing_error_m
 from platoon.corridor import Arrivals, Corridor, OdFlow, draw_arrivals
-from platoon.formation import FormationState, formation_error_m, update_formation
+from platoon.formation import FormationState, update_formation
 from platoon.fuel import delay_increment_s, engine_power_kw, fuel_rate_lps, platoon_drag_ratio
 from platoon.lanechange import (
     LaneChange,
@@ -921,19 +921,15 @@ class CorridorSimulation:
                 s["retry_at_s"][idx],
                 self._next_platoon_id,
             )
-            error = formation_error_m(
-                spacing, v[idx], is_cav[idx], m.road.jam_spacing_m, m.controller.time_gap_s
-            )
             update_formation(
                 state,
                 now,
                 is_cav[idx],
                 ahead,
                 spacing,
-                error,
+                v[idx],
                 ahead_v,
-                self.catchup_speed_mps,
-                m.platooning,
+                m,
             )
             s["role"][idx], s["platoon_id"][idx] = state.role, state.platoon_id
             s["join_since_s"][idx], s["retry_at_s"][idx] = state.join_since_s, state.retry_at_s

@@ -35,6 +35,12 @@ class Vehicle:
     rotating_mass_factor: float = 1.04  #: VT-CPFM inertia factor [source]; fuel only
     length_m: float = 4.88  #: 192 in [source]
     desired_decel_mps2: float = 3.4  #: b_desired in eqs 7 and 10: AASHTO comfortable [assumed]
+    #: gamma, the throttle level of the enhanced RPA's a(gamma) = (gamma F - R) / m, the
+    #: acceleration drivers (and controllers) actually use (models.md s1): typical drivers use
+    #: 0.60 of the maximum, the mean over the driving population of Snare (2002, VT thesis) and
+    #: Rakha, Snare & Dion (TRR 1883, 2004) [source; applied to F as the Fadhloun-Rakha pedal
+    #: input is: assumed]. 1.0 gives eq 5's a_max, the paper's printed bound.
+    throttle: float = 0.6
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from platoon.control import FAR_SPACING_M, MotionPlanner, Plan, integrate, spacing_error_m
-from platoon.formation import FormationState, formation_error_m, update_formation
+from platoon.formation import FormationState, update_formation
 from platoon.fuel import delay_increment_s, engine_power_kw, fuel_rate_lps, platoon_drag_ratio
 from platoon.params import Model
 from platoon.types import Role, VehicleClass
@@ -306,19 +306,15 @@ class Simulation:
         """The formation rules on the state at t (the coordinator's job when distributed)."""
         m = self.model
         is_cav = view.vehicle_class == VehicleClass.CAV
-        error = formation_error_m(
-            view.spacing_m, view.speed_mps, is_cav, m.road.jam_spacing_m, m.controller.time_gap_s
-        )
         update_formation(
             self._formation,
             view.time_s,
             is_cav,
             view.ahead,
             view.spacing_m,
-            error,
+            view.speed_mps,
             view.ahead_speed_mps,
-            self.catchup_speed_mps,
-            m.platooning,
+            m,
         )
 
     @property
