@@ -66,8 +66,11 @@ def join_reach_m(speed_mps: FloatArray, ahead_speed_mps: FloatArray, model: Mode
     (t1 = (v_c - v) / a, gaining d1 = (v_c^2 - v^2) / (2 a) - v_a t1 on the vehicle ahead at
     v_a), closes at dv = v_c - v_a until eq 13 stops asking for speed (e1 = dv / lambda), then
     the error decays as e1 exp(-lambda t) (t3 = ln(e1 / tol) / lambda): it closes
-    h dv + d1 + e1 + dv (T - t1 - t3), plus h (v_a - v) at its own speed. A joiner too slow to
-    reach v_c in time gets a negative reach and does not start; -inf where v_c <= v_a.
+    h dv + d1 + e1 + dv (T - t1 - t3), plus h (v_a - v) at its own speed. A joiner that need
+    not reach v_c (v + a (T - t_b) / 2 <= v_c) may instead speed up and ease off under eq 13,
+    closing about a (T - t_b)^2 / 4, where t_b = ln(e_b / tol) / lambda is the decay from
+    e_b = a h / lambda, the error below which eq 13 asks less than a(gamma). The larger of the
+    two; -inf where v_c <= v_a.
     """
     rules, ctrl, road = model.platooning, model.controller, model.road
     v = np.asarray(speed_mps, dtype=np.float64)
@@ -86,8 +89,12 @@ def join_reach_m(speed_mps: FloatArray, ahead_speed_mps: FloatArray, model: Mode
     t1 = (vc - u) / accel
     d1 = (vc * vc - u * u) / (2.0 * accel) - va * t1
     t3 = np.log(e1 / tol) / lam
-    reach = h * dv + d1 + e1 + dv * (t_max - t1 - t3) + h * (va - v)
-    return np.where(dv > 0.0, reach, -np.inf)
+    speed_up = h * dv + d1 + e1 + dv * (t_max - t1 - t3) + h * (va - v)
+    # Or, if it need not reach v_c: speed up, then ease off under eq 13 (decay from e_b).
+    t_b = np.log(np.maximum(accel * h / lam, tol) / tol) / lam
+    ease = np.maximum(t_max - t_b, 0.0)
+    short = np.where(u + accel * ease / 2.0 <= vc, accel * ease * ease / 4.0, -np.inf)
+    return np.where(dv > 0.0, np.maximum(speed_up, short), -np.inf)
 
 
 def platoon_index(platoon_id: IntArray) -> IntArray:

@@ -10,8 +10,8 @@ import printed_forms as printed
 import pytest
 
 from platoon.control import MotionPlanner, integrate, spacing_error_m, time_gap_accel_mps2
-from platoon.dynamics import max_accel_mps2
-from platoon.params import Controller, FollowerSteadyState, Model, Platooning, Road
+from platoon.dynamics import max_accel_mps2, throttle_accel_mps2
+from platoon.params import Controller, FollowerSteadyState, Model, Platooning, Road, Vehicle, kmh
 
 ROAD = Road()
 
@@ -88,18 +88,34 @@ def test_commands_respect_the_bounds() -> None:
         rng.random(n) < 0.5,
         np.full(n, 1.07 * ROAD.free_speed_mps),
     )
-    assert np.all(plan.accel_mps2 <= max_accel_mps2(v, model.vehicle, ROAD) + 1e-12)
+    assert np.all(plan.accel_mps2 <= throttle_accel_mps2(v, model.vehicle, ROAD) + 1e-12)
     assert np.all(plan.accel_mps2 >= planner.min_accel_mps2 - 1e-12)
-    # Huge spacing errors saturate at a_max rather than asking 100 m/s2 (eq 9).
-    far = planner.accel(
-        np.array([10.0]),
+
+
+@pytest.mark.parametrize(
+    ("throttle", "expected_mps2"),
+    [
+        # a(gamma) at 100 km/h by hand: F = 3600 eta P / v_kmh = 3600 0.92 151 / 100 = 5001.1 N
+        # (below the friction cap 5277.8 N), R = 495.4 N: (0.6 F - R) / m = 1.676 m/s^2 ...
+        (0.6, (0.6 * 5001.12 - 495.4) / 1495.0),
+        # ... and eq 5's a_max at gamma = 1, the paper's printed bound: 3.014 m/s^2.
+        (1.0, 3.014),
+    ],
+)
+def test_huge_spacing_errors_saturate_at_the_throttle_bound(
+    throttle: float, expected_mps2: float
+) -> None:
+    model = Model(vehicle=Vehicle(throttle=throttle))
+    far = MotionPlanner(model).accel(
+        np.array([kmh(100)]),
         np.array([500.0]),
-        np.array([10.0]),
+        np.array([kmh(100)]),
         np.zeros(1),
         np.array([True]),
-        np.array([ROAD.free_speed_mps]),
+        np.array([1.07 * ROAD.free_speed_mps]),
     )
-    assert far.accel_mps2[0] == pytest.approx(max_accel_mps2(10.0, model.vehicle, ROAD))
+    assert far.accel_mps2[0] == pytest.approx(expected_mps2, abs=2e-3)
+    assert far.accel_mps2[0] <= max_accel_mps2(kmh(100), model.vehicle, ROAD) + 1e-12
 
 
 def platoon_cruise(

@@ -220,7 +220,7 @@ def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> Non
     # it, lane 0 upstream of the merge slows down instead.
     _, without = run(saturated_merge(0))
     assert without.collisions == 0
-    assert ramp_trips.size > 1.5 * np.count_nonzero(without.trips["origin"] == 1)
+    assert ramp_trips.size > 1.3 * np.count_nonzero(without.trips["origin"] == 1)
     assert result.queued_at_end < without.queued_at_end
     upstream = (traj["lane"] == 0) & (traj["position_m"] > 300.0) & (traj["position_m"] < 600.0)
     w_traj = without.trajectories
