@@ -7,15 +7,17 @@ Splits: HUMAN, CAV outside platoons, platoon LEADER, FOLLOWER, JOINING (catching
 L, veh-h, veh-km, L/100 km, mean speed and mean |accel|, and the fuel share burnt while
 accelerating at > 0.5 m/s^2.
 
-Findings on the calibrated corridor_study.yaml, seed 1, 50 % MPR (drag reduction off):
+Findings on the calibrated corridor_study.yaml, seed 1, 50 % MPR (drag reduction off), before
+the throttle level a(gamma) (`Vehicle.throttle`) and the join reach (`formation.join_reach_m`),
+which these figures motivated:
 
     none: travel 744.9 s, delay 310.5 s, fuel 0.9394 l (7.79 l/100 km at 58 km/h for everyone)
     E:    travel 548.7 s (-26 %), delay 114.3 s (-63 %), fuel 0.9733 l (+3.6 %; drag on +2.7 %)
       humans      0.933 l/veh (-0.7 %), 7.73 l/100 km at 69 km/h
       CAVs        1.014 l/veh (+8.0 %), 8.40 l/100 km
         leaders   6.42 l/100 km at 97 km/h, followers 6.42 at 97 km/h (steady 100 km/h: 6.1)
-        joining   42.8 l/100 km: 11.5 % of all fuel over 2.2 % of all distance (4.4 % of CAVs), |a| 1.6,
-                  94 % of it burnt at a > 0.5 m/s^2 (eq 13 saturates at a_max for any spacing
+        joining   42.8 l/100 km: 11.5 % of all fuel over 2.2 % of all distance (4.4 % of CAVs),
+                  |a| 1.6, 94 % of it burnt at a > 0.5 m/s^2 (eq 13 saturates at a_max for any spacing
                   error above a few metres, models.md s5: lambda e / h; per-link platoons, B/D/E,
                   break at every 500 m link end and rejoin)
         free CAVs 18.2 l/100 km at 38 km/h (ramp entries and lane-policy moves, accelerating)

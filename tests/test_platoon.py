@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from platoon.control import MotionPlanner, integrate
-from platoon.params import Model, Road, kmh
+from platoon.params import Model, Road, Vehicle, kmh
 from platoon.sim import Demand, Incident, SimConfig, Simulation
 from platoon.types import Role, VehicleClass
 
@@ -50,8 +50,9 @@ def sinusoid_amplitudes(
     n: int, step_s: float, seconds: float = 120.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Leader speed 70 km/h +- 10 km/h at 0.2 Hz; steady amplitudes of each follower's spacing
-    error and of every vehicle's speed (leader first)."""
-    model = Model(step_s=step_s)
+    error and of every vehicle's speed (leader first). The analysis is of the unsaturated law:
+    the leader's 3.5 m/s^2 peaks exceed a typical driver's a(gamma), so full throttle here."""
+    model = Model(step_s=step_s, vehicle=Vehicle(throttle=1.0))
     planner = MotionPlanner(model)
     dt, h = model.step_s, model.controller.time_gap_s
     v0, dv, omega = kmh(70), kmh(10), 2 * np.pi * 0.2
