@@ -18,8 +18,8 @@ which these figures motivated:
         leaders   6.42 l/100 km at 97 km/h, followers 6.42 at 97 km/h (steady 100 km/h: 6.1)
         joining   42.8 l/100 km: 11.5 % of all fuel over 2.2 % of all distance (4.4 % of CAVs),
                   |a| 1.6, 94 % of it burnt at a > 0.5 m/s^2 (eq 13 saturates at a_max for any
-                  spacing error above a few metres, models.md s5: lambda e / h; per-link platoons, B/D/E,
-                  break at every 500 m link end and rejoin)
+                  spacing error above a few metres, models.md s5: lambda e / h; per-link
+                  platoons, B/D/E, break at every 500 m link end and rejoin)
         free CAVs 18.2 l/100 km at 38 km/h (ramp entries and lane-policy moves, accelerating)
 (before the calibration, on the uncongested corridor: E +7.1 % fuel at -8.1 % travel time.)
 """
