@@ -468,7 +468,8 @@ def markdown(study: Study) -> str:
         f"# {title}",
         "",
         f"Scenario `{study.scenario}`, seeds {', '.join(map(str, study.seeds))}; "
-        f"{len(study.runs)} runs on {study.workers} workers in {study.wall_s:.0f} s. Means over "
+        f"{len({(r.task.case_index, r.task.seed) for r in study.runs})} simulations on "
+        f"{study.workers} workers in {study.wall_s:.0f} s. Means over "
         "all vehicles that completed their trip, averaged over the seeds; % change against the "
         f"first column (negative = reduction).",
     ]
@@ -542,7 +543,8 @@ def markdown(study: Study) -> str:
     wait = float(np.mean([r.mean_entry_wait_s for r in study.runs]))
     left = sum(r.on_road_at_end + r.queued_at_end for r in study.runs)
     lines += [
-        f"- completed trips: {total} over {len(study.runs)} runs; mean trip {dist:.2f} km; "
+        f"- completed trips: {total} over {len(study.runs)} (simulation, drag switch) rows; "
+        f"mean trip {dist:.2f} km; "
         f"mean wait at the origin before entering {wait:.1f} s (not in travel time)",
         f"- vehicles left on the road or queued at the end (not in the measures): {left}",
         f"- collisions: {sum(r.collisions for r in study.runs)}; missed exits: "
@@ -717,6 +719,23 @@ def load_study(path: str | Path) -> Study:
         raise ValueError(f"{path}: not a study written by `platoon study` ({exc})") from None
 
 
+def merge_studies(a: Study, b: Study) -> Study:
+    """One study from two runs of the same study on different seeds (ValueError otherwise)."""
+    if (a.kind, a.cases, a.drag, Path(a.scenario).name) != (
+        b.kind, b.cases, b.drag, Path(b.scenario).name
+    ):  # fmt: skip
+        raise ValueError("not the same study (kind, cases, drag switches and scenario must match)")
+    if set(a.seeds) & set(b.seeds):
+        raise ValueError(f"seeds overlap: {sorted(set(a.seeds) & set(b.seeds))}")
+    return replace(
+        a,
+        seeds=tuple(sorted(a.seeds + b.seeds)),
+        runs=tuple(sorted(a.runs + b.runs, key=lambda r: r.task.key)),
+        workers=max(a.workers, b.workers),
+        wall_s=a.wall_s + b.wall_s,
+    )
+
+
 # ---- command ------------------------------------------------------------------------------------
 class UsageError(Exception):
     """Bad arguments: one line `platoon: error: ...`, exit code 2."""
@@ -760,6 +779,10 @@ def build_parser(prog: str = "platoon study") -> argparse.ArgumentParser:
                    "corridor_quick.yaml (well under a minute on 2 cores)")  # fmt: skip
     p.add_argument("--seeds", type=_positive, help="seeds 1..N (default 3 for table3, 6 for "
                    f"table4, {QUICK_SEEDS} with --quick)")  # fmt: skip
+    p.add_argument("--first-seed", type=_positive, default=1, help="seeds start here (default 1)")
+    p.add_argument("--merge-with", type=Path, metavar="DIR",
+                   help="add this run's seeds to the study in DIR (its study.json) and write the "
+                   "whole to --out: a study grown seed by seed")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default recordings/studies/STUDY)")
     p.add_argument("--scenario", type=Path, help="corridor scenario (default corridor_study.yaml,"
                    " corridor_quick.yaml with --quick)")  # fmt: skip
@@ -792,7 +815,13 @@ def main(argv: Sequence[str] | None = None, prog: str = "platoon study") -> int:
             raise UsageError("--penetrations: only for table4")
         default_seeds = SEEDS_TABLE3 if args.study == "table3" else SEEDS_TABLE4
         n_seeds = args.seeds or (QUICK_SEEDS if args.quick else default_seeds)
-        seeds = tuple(range(1, n_seeds + 1))
+        seeds = tuple(range(args.first_seed, args.first_seed + n_seeds))
+        earlier = None
+        if args.merge_with is not None:
+            try:
+                earlier = load_study(Path(args.merge_with) / "study.json")
+            except ValueError as exc:
+                raise UsageError(f"--merge-with: {exc}") from None
         drag = {"both": DRAG_BOTH, "off": (False,), "on": (True,)}[args.drag]
         out = args.out or ROOT / "recordings" / "studies" / (
             args.study + ("_quick" if args.quick else "")
@@ -820,6 +849,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "platoon study") -> int:
                 progress=progress,
                 base=base,
             )
+        if earlier is not None:
+            try:
+                study = merge_studies(earlier, study)
+            except ValueError as exc:
+                raise UsageError(f"--merge-with {args.merge_with}: {exc}") from None
         try:
             write_outputs(study, out)
         except OSError as exc:

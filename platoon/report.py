@@ -91,6 +91,7 @@ def values(table3: Study | None, table4: Study | None) -> dict[str, float]:
       with drag reduction; columns `none`, `A`..`E`; measures travel_time_s, delay_s, fuel_l;
     - `t4.<mpr>.<measure>.pct` / `.pct_on` (mpr as `50`), `t4.0.<measure>` the baseline means;
     - `t4.fit.<measure>.slope` / `.r2` (drag off), `.slope_on` / `.r2_on`;
+    - `t3.<column>.<x>` per-run means of lane_changes, mean_entry_wait_s, missed_exits;
     - `t3.<x>` and `t4.<x>` for runs, wall_s, workers, collisions, min_gap_m, trip_km,
       entry_wait_s, left_over, trips; `t3.none.delay_share_pct` delay / travel time.
     """
@@ -104,6 +105,9 @@ def values(table3: Study | None, table4: Study | None) -> dict[str, float]:
         off = tabs.get(False) or next(iter(tabs.values()))
         for i, case in enumerate(study.cases):
             col = case.configuration if name == "t3" else f"{100.0 * case.penetration:g}"
+            runs = [r for r in study.runs if r.task.key[:2] == (study.drag[0], i)]
+            for k in ("lane_changes", "mean_entry_wait_s", "missed_exits"):
+                out[f"{name}.{col}.{k}"] = float(np.mean([getattr(r, k) for r in runs]))
             for m in MEASURES:
                 out[f"{name}.{col}.{m}"] = off.means[m][i]
                 for d, suffix in ((False, "pct"), (True, "pct_on")):
@@ -132,7 +136,8 @@ def fill(text: str, numbers: dict[str, float]) -> str:
         if key not in numbers:
             raise ReportError(f"docs/discussion.md: unknown number {{{{{key}}}}}")
         v = numbers[key]
-        if key.endswith((".runs", ".workers", ".collisions", ".left_over", ".trips")):
+        counts = (".runs", ".workers", ".collisions", ".left_over", ".trips", "lane_changes")
+        if key.endswith(counts + ("missed_exits",)):
             return f"{v:,.0f}"
         digits = 3 if key.endswith("fuel_l") else 1 if key.endswith(("_s", "_km")) else 2
         return _f(v, digits)

@@ -20,6 +20,7 @@ from platoon.experiments import (
     fit_line,
     load_study,
     main,
+    merge_studies,
     markdown,
     percent_change,
     save_study,
@@ -210,3 +211,17 @@ def test_report_fills_the_discussion_from_the_studies(
     assert "unknown number {{t3.Z.fuel_l}}" in capsys.readouterr().err
     assert text == out.read_text(encoding="utf-8")  # the good document stays as it was
     assert report_main(["--table3", str(tmp_path / "none"), "--out", str(out)]) == 2
+
+
+def test_a_study_grows_seed_by_seed() -> None:
+    whole = hand_study()
+    first, second = (
+        replace(whole, seeds=(k,), runs=tuple(r for r in whole.runs if r.task.seed == k))
+        for k in (1, 2)
+    )
+    assert merge_studies(second, first) == whole
+    assert table(merge_studies(first, second), False) == table(whole, False)
+    with pytest.raises(ValueError, match="seeds overlap"):
+        merge_studies(first, first)
+    with pytest.raises(ValueError, match="not the same study"):
+        merge_studies(first, replace(second, kind="table4"))
