@@ -46,7 +46,7 @@ from platoon.lanechange import (
 )
 from platoon.params import Model
 from platoon.sim import TRAJECTORY_DTYPE as SINGLE_LANE_TRAJECTORY
-from platoon.sim import ReportedState
+from platoon.sim import ReportedState, apply_reported
 from platoon.types import Role, VehicleClass
 
 FloatArray = NDArray[np.float64]
@@ -340,15 +340,9 @@ class CorridorSimulation:
         x, v = s["position_m"], s["speed_mps"]
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
         if reported:
-            for i, vid in enumerate(s["vehicle_id"].tolist()):
-                state = reported.get(vid)
-                if state is not None:
-                    x_new[i], v_new[i], a_eff[i] = (
-                        state.position_m,
-                        state.speed_mps,
-                        state.accel_mps2,
-                    )
-                    s["role"][i], s["platoon_id"][i] = state.role, state.platoon_id
+            apply_reported(
+                reported, s["vehicle_id"], x_new, v_new, a_eff, s["role"], s["platoon_id"]
+            )
         # Fuel with and without the drag reduction (it changes only the fuel booked, not the
         # motion), so one run gives both of a study's drag switches.
         drag = np.ones(x.size)

@@ -92,6 +92,28 @@ class ReportedState:
     platoon_id: int
 
 
+def apply_reported(
+    reported: Mapping[int, ReportedState],
+    vehicle_id: IntArray,
+    position_m: FloatArray,
+    speed_mps: FloatArray,
+    accel_mps2: FloatArray,
+    role: IntArray,
+    platoon_id: IntArray,
+) -> None:
+    """Give the vehicles in `reported` (the CAVs of a distributed run, by id) the end-of-step
+    state, role and platoon they report, in place."""
+    for i, vid in enumerate(vehicle_id.tolist()):
+        state = reported.get(vid)
+        if state is not None:
+            position_m[i], speed_mps[i], accel_mps2[i] = (
+                state.position_m,
+                state.speed_mps,
+                state.accel_mps2,
+            )
+            role[i], platoon_id[i] = state.role, state.platoon_id
+
+
 TRIP_DTYPE = np.dtype(
     [
         ("vehicle_id", np.int64),
@@ -359,15 +381,7 @@ class Simulation:
         n = x.size
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
         if reported:
-            for i, vid in enumerate(view.vehicle_id.tolist()):
-                state = reported.get(vid)
-                if state is not None:
-                    x_new[i], v_new[i], a_eff[i] = (
-                        state.position_m,
-                        state.speed_mps,
-                        state.accel_mps2,
-                    )
-                    f.role[i], f.platoon_id[i] = state.role, state.platoon_id
+            apply_reported(reported, view.vehicle_id, x_new, v_new, a_eff, f.role, f.platoon_id)
 
         # Measures over the step, from the state at t and the acceleration applied.
         drag = np.ones(n)
