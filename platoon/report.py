@@ -1,6 +1,6 @@
 """The results document: our Tables 3 and 4 beside the paper's, the SUMO comparison, discussion.
 
-    platoon report [--table3 DIR] [--table4 DIR] [--sumo DIR] [--out docs/results.md]
+    platoon report [--table3 DIR] [--table4 DIR] [--sumo DIR ...] [--out docs/results.md]
 
 Every number comes from the studies' outputs (`study.json`, written by `platoon study`) and the
 SUMO comparison (`sumo_compare.md`, written by `bench/sumo_compare.py`); nothing is typed in. The
@@ -313,7 +313,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "platoon report") -> int
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("--table3", type=Path, help=f"study folder (default {DEFAULT_TABLE3})")
     parser.add_argument("--table4", type=Path, help=f"study folder (default {DEFAULT_TABLE4})")
-    parser.add_argument("--sumo", type=Path, help=f"comparison folder (default {DEFAULT_SUMO})")
+    parser.add_argument("--sumo", type=Path, nargs="+", metavar="DIR",
+                        help=f"comparison folders (default {DEFAULT_SUMO})")  # fmt: skip
     parser.add_argument("--discussion", type=Path, default=DOCS / "discussion.md")
     parser.add_argument("--out", type=Path, default=DOCS / "results.md")
     args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
@@ -321,12 +322,14 @@ def main(argv: Sequence[str] | None = None, prog: str = "platoon report") -> int
         t3, t4 = _load(args.table3, DEFAULT_TABLE3), _load(args.table4, DEFAULT_TABLE4)
         if t3 is None and t4 is None:
             raise ReportError("no study to report: run `platoon study table3|table4` first")
-        sumo_file = (args.sumo or DEFAULT_SUMO) / "sumo_compare.md"
-        if args.sumo is not None and not sumo_file.exists():
-            raise ReportError(
-                f"{sumo_file}: missing (run bench/sumo_compare.py --out {args.sumo})"
-            )
-        sumo_md = sumo_file.read_text(encoding="utf-8") if sumo_file.exists() else None
+        parts = []
+        for folder in args.sumo or [DEFAULT_SUMO]:
+            sumo_file = folder / "sumo_compare.md"
+            if sumo_file.exists():
+                parts.append(sumo_file.read_text(encoding="utf-8").strip())
+            elif args.sumo is not None:
+                raise ReportError(f"{sumo_file}: missing (bench/sumo_compare.py --out {folder})")
+        sumo_md = "\n\n".join(parts) if parts else None
         try:
             discussion = args.discussion.read_text(encoding="utf-8")
         except OSError as exc:
