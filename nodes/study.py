@@ -158,13 +158,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] != "check":
         return experiments.main(argv)
-    parser = experiments._Parser(prog="platoon study check", description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", type=Path, default=experiments.QUICK_SCENARIO)
-    parser.add_argument("--samples", type=_sample, nargs="+", default=[("E", 1), ("none", 1)])
+    parser = experiments._Parser(
+        prog="platoon study check",
+        description="Run study samples embedded (as the study does) and distributed (lockstep "
+        "nodes over DDS on loopback) and compare their measures.",
+    )
+    parser.add_argument("--scenario", type=Path, default=experiments.QUICK_SCENARIO,
+                        help="corridor scenario (default: the quick profile's)")  # fmt: skip
+    parser.add_argument("--samples", type=_sample, nargs="+", default=[("E", 1), ("none", 1)],
+                        help="CONFIGURATION:SEED pairs (default E:1 none:1)")  # fmt: skip
     parser.add_argument("--cav-share", type=float, default=0.5, help="market penetration, 0..1")
     parser.add_argument("--duration-s", type=float, help="override the scenario's duration, s")
-    parser.add_argument("--cavs-per-process", type=int, default=10)
-    parser.add_argument("--tolerance", type=float, default=1e-9, help="relative")
+    parser.add_argument("--cavs-per-process", type=int, default=10,
+                        help="CAV nodes per process (default 10)")  # fmt: skip
+    parser.add_argument("--tolerance", type=float, default=1e-9,
+                        help="relative difference allowed (default 1e-9)")  # fmt: skip
     parser.add_argument("--out", type=Path, help="keep the runs here (default: a temporary dir)")
     parser.add_argument("--json", type=Path, help="also write the comparison as JSON here")
     try:
