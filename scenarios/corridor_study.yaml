@@ -10,16 +10,18 @@
 #   (vertical) queues stay short and the queue grows on the main lanes, upstream of on21, to
 #   about km 1 by the end of the hour (at about 35 km/h);
 # - three off-ramps downstream of the bottlenecks; most trips run the whole corridor.
-# Figures without platooning (bench/corridor_calibration.py scenarios/corridor_study.yaml
-# --seeds 1 2 3; means per vehicle):
+# Figures without platooning (the no-platooning runs of `platoon study table3`, runs.csv; the
+# same from bench/corridor_calibration.py scenarios/corridor_study.yaml --seeds 1 2 3; means per
+# vehicle; with the throttle level a(0.6), vehicle.throttle):
 #   seed  travel_s  delay_s  delay/travel  fuel_l  trip_km  entry_wait_s  wall_s
-#      1     744.9    310.5      41.7 %     0.939    12.07      31.4       103
-#      2     765.6    331.6      43.3 %     0.949    12.06      41.9       104
-#      3     741.7    306.6      41.3 %     0.948    12.09      33.4       100
-#   (before, with absolute main-lane priority at merges: 525 s, 67 s = 13 %, 0.855 l, 12.7 km,
+#      1     780.5    346.1      44.3 %     0.961    12.07     138.7       128
+#      2     786.1    352.1      44.8 %     0.952    12.06     159.5       123
+#      3     756.2    321.2      42.5 %     0.960    12.09     144.3       134
+#   (at full throttle, a(1.0): 745 s, 311 s, 0.94 l, 31 s of entry wait; before cooperative
+#   merging, with absolute main-lane priority at merges: 525 s, 67 s = 13 %, 0.855 l, 12.7 km,
 #   433 s of entry wait on the ramps)
-# Short of the paper: travel time ~25 % below 986 s (delay ~42 % rather than 53 % of it) and fuel
-# ~9 % above 0.86 l: with more demand the queue reaches the corridor start within the hour and
+# Short of the paper: travel time ~21 % below 986 s (delay ~44 % rather than 53 % of it) and fuel
+# ~11 % above 0.86 l: with more demand the queue reaches the corridor start within the hour and
 # turns into entry wait, which is booked apart (entry_wait_s: the wait at the origin before the
 # vehicle is on the road, not part of travel time or delay, as the paper's measures are of
 # vehicles on its network; runs.csv reports it).
