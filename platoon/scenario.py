@@ -130,6 +130,7 @@ SPEC_VEHICLE: dict[str, Any] = {
     "frontal_area_m2": Num(_V.frontal_area_m2, lo=0.0, hi=20.0, above=True),
     "length_m": Num(_V.length_m, lo=1.0, hi=30.0),
     "desired_decel_mps2": Num(_V.desired_decel_mps2, lo=0.0, hi=9.0, above=True),
+    "throttle": Num(_V.throttle, lo=0.0, hi=1.0, above=True),
 }
 SPEC_CONTROLLER: dict[str, Any] = {
     "time_gap_s": Num(_C.time_gap_s, lo=0.1, hi=5.0),

@@ -44,6 +44,7 @@ BAD = [
     (("road", "capacity_speed_kmh"), 100.0),  # not below free speed
     (("road", "capacity_speed_kmh"), 40.0),  # below half the free speed: c1 < 0
     (("vehicle", "length_m"), 6.0),  # longer than the jam spacing
+    (("vehicle", "throttle"), 1.5),  # more than full throttle
     (("controller", "time_gap_s"), 0.05),
     (("road", "lenght_m"), 3000),  # unknown field (a typo)
     (("platoons",), {}),  # unknown section
