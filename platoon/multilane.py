@@ -357,7 +357,7 @@ class CorridorSimulation:
         rate_drag = fuel_rate_lps(engine_power_kw(v, a_eff, m.vehicle, m.road, drag), m.fuel)
         rate = (
             rate_drag
-            if m.fuel.drag_reduction
+            if m.fuel.drag_reduction or not self.platoon_lanes  # no platoons: drag ratio 1
             else fuel_rate_lps(engine_power_kw(v, a_eff, m.vehicle, m.road), m.fuel)
         )
         s["fuel_l"] = s["fuel_l"] + rate * dt
