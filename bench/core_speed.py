@@ -14,14 +14,14 @@ import time
 
 import numpy as np
 
-from platoon.params import kmh
-from platoon.sim import Demand, SimConfig, Simulation
+from platoon.engine import Demand, Simulation, single_lane
+from platoon.model.params import kmh
 
 
 def measure(n: int, budget_s: float, seed: int = 1) -> tuple[float, int]:
     """Vehicle updates per second with `n` vehicles on the road, and the steps taken."""
     spacing_m = 30.0
-    config = SimConfig(
+    config = single_lane(
         road_length_m=n * spacing_m + 1e6, duration_s=1e6, demand=Demand(flow_vph=0.0), seed=seed
     )
     sim = Simulation(config)

@@ -15,8 +15,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from platoon.corridor_scenario import load_corridor
-from platoon.multilane import PAPER_CONFIGURATIONS, CorridorSimulation
+from platoon.engine import PAPER_CONFIGURATIONS, Simulation
+from platoon.scenario import load
 
 
 def main() -> None:
@@ -27,7 +27,7 @@ def main() -> None:
     p.add_argument("--mpr", type=float, default=None, help="CAV share 0..1 (default: scenario's)")
     p.add_argument("--duration", type=float, default=None)
     args = p.parse_args()
-    base = load_corridor(args.scenario)
+    base = load(args.scenario)
     if args.duration is not None:
         base = replace(base, duration_s=args.duration)
     print(
@@ -40,7 +40,7 @@ def main() -> None:
             if args.mpr is not None:
                 cfg = replace(cfg, cav_share=args.mpr)
             t0 = time.perf_counter()
-            sim = CorridorSimulation(cfg)
+            sim = Simulation(cfg)
             r = sim.run()
             wall = time.perf_counter() - t0
             tr = r.trips
@@ -50,7 +50,7 @@ def main() -> None:
                 f"{tr['fuel_l'].mean():7.4f} {tr['distance_m'].mean() / 1e3:7.2f} "
                 f"{tr['entry_wait_s'].mean():6.1f} {tr.size:6d} {r.queued_at_end:4d} "
                 f"{r.on_road_at_end:4d} {r.collisions:3d} {r.lane_changes:6d} {wall:6.1f} "
-                f"(yields {sim.yields}, t_end {sim.time_s:.0f} s, "
+                f"(yields {sim.merge_model.yields}, t_end {sim.time_s:.0f} s, "
                 f"max wait {np.max(tr['entry_wait_s']):.0f} s)",
                 flush=True,
             )

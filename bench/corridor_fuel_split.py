@@ -33,16 +33,17 @@ from dataclasses import replace
 
 import numpy as np
 
-from platoon.control import integrate
-from platoon.corridor_scenario import load_corridor
-from platoon.fuel import engine_power_kw, fuel_rate_lps
-from platoon.multilane import PAPER_CONFIGURATIONS, CorridorSimulation, Neighbours
+from platoon.behaviour.planner import integrate
+from platoon.engine import PAPER_CONFIGURATIONS, Simulation
+from platoon.model.fuel import engine_power_kw, fuel_rate_lps
+from platoon.road.traffic import Neighbours
+from platoon.scenario import load
 from platoon.types import Role, VehicleClass
 
 GROUPS = ("human", "cav_free", "leader", "follower", "joining")
 
 
-class Split(CorridorSimulation):
+class Split(Simulation):
     def __init__(self, *a: object, **k: object) -> None:
         super().__init__(*a, **k)  # type: ignore[arg-type]
         self.acc: dict[str, np.ndarray] = defaultdict(lambda: np.zeros(5))
@@ -81,7 +82,7 @@ def main() -> None:
     p.add_argument("--mpr", type=float, default=None)
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args()
-    base = load_corridor(args.scenario)
+    base = load(args.scenario)
     for name in args.config:
         cfg = replace(base, seed=args.seed, policy=PAPER_CONFIGURATIONS[name])
         if args.mpr is not None:

@@ -14,12 +14,12 @@ import time
 
 import numpy as np
 
-from platoon.corridor import Corridor, OdFlow, OffRamp, OnRamp
-from platoon.multilane import PAPER_CONFIGURATIONS, CorridorConfig, CorridorSimulation
-from platoon.params import kmh
+from platoon.engine import PAPER_CONFIGURATIONS, SimConfig, Simulation
+from platoon.model.params import kmh
+from platoon.road.corridor import Corridor, OdFlow, OffRamp, OnRamp
 
 
-def build(vehicles: int, config: str, seed: int = 1) -> CorridorSimulation:
+def build(vehicles: int, config: str, seed: int = 1) -> Simulation:
     """The corridor with `vehicles` placed on it and demand to keep it about as full."""
     corridor = Corridor(
         link_lengths_m=(500.0,) * 26,
@@ -38,8 +38,8 @@ def build(vehicles: int, config: str, seed: int = 1) -> CorridorSimulation:
         OdFlow("on12", "off22", 0.05 * q_vph),
         OdFlow("on20", "end", 0.05 * q_vph),
     )
-    sim = CorridorSimulation(
-        CorridorConfig(
+    sim = Simulation(
+        SimConfig(
             corridor=corridor,
             od=od,
             cav_share=0.5,
@@ -54,7 +54,7 @@ def build(vehicles: int, config: str, seed: int = 1) -> CorridorSimulation:
     rng = np.random.default_rng(seed)
     for lane in range(corridor.lanes):
         x = 100.0 + np.arange(per_lane) * spacing_m + lane * spacing_m / corridor.lanes
-        sim.add_vehicles(lane, x, speed_mps, (rng.random(per_lane) < 0.5).astype(np.int64))
+        sim.add_vehicles(x, speed_mps, (rng.random(per_lane) < 0.5).astype(np.int64), lane=lane)
     return sim
 
 

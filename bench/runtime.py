@@ -39,7 +39,7 @@ def scenario(n: int, path: Path) -> Path:
 
 def run(args: list[str], out: Path) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "nodes.cli", "run", *args, "--out", str(out), "--no-render"],
+        [sys.executable, "-m", "tools.cli", "run", *args, "--out", str(out), "--no-render"],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -5,8 +5,8 @@ Run: ./dev exec python bench/sumo_compare.py [--scenario scenarios/corridor_smal
 Needs the optional SUMO (./dev exec pip install -r requirements-sumo.txt).
 
 For each market penetration, both systems run the scenario with the same seed, so they see the
-very same arrivals (times, origins, destinations, classes; `platoon.sumo_export`): ours with
-`CorridorSimulation`, SUMO with Krauss humans and CACC CAVs under simpla (plain `sumo` at 0 %).
+very same arrivals (times, origins, destinations, classes; `studies.sumo_export`): ours with
+`Simulation`, SUMO with Krauss humans and CACC CAVs under simpla (plain `sumo` at 0 %).
 One table: per class the mean travel time, delay (eq 18 in both: travel time - distance / v_f)
 and fuel (ours VT-CPFM, SUMO HBEFA4 petrol Euro 4), then wall time and vehicle updates per second
 (vehicle-steps / loop s, the stepping alone; wall adds start-up: TraCI's connect poll is ~1 s;
@@ -22,17 +22,18 @@ from importlib.metadata import version
 from pathlib import Path
 from typing import Any
 
-from platoon.corridor_scenario import load_corridor
+from platoon.engine import Simulation
 from platoon.metrics import moe
-from platoon.multilane import CorridorSimulation
-from platoon.sumo_export import require_sumo, run_sumo
+from platoon.scenario import load
+from studies.sumo_run import run_sumo
+from studies.sumo_tools import require_sumo
 
 
 def run_ours(scenario: Path, penetration: float, seed: int) -> dict[str, Any]:
     """Our embedded engine on the scenario, with its measures and speed."""
-    config = replace(load_corridor(scenario), cav_share=penetration, seed=seed)
+    config = replace(load(scenario), cav_share=penetration, seed=seed)
     start = time.perf_counter()
-    result = CorridorSimulation(config).run()
+    result = Simulation(config).run()
     wall = time.perf_counter() - start
     return {
         "vehicles_planned": int(result.arrived),

@@ -12,7 +12,7 @@ Run one by hand (the world waits for it): platoon cav --scenario S.yaml --id 7
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
 from collections import deque
 from dataclasses import replace
@@ -20,26 +20,48 @@ from dataclasses import replace
 import rclpy
 from platoon_msgs.msg import PlatoonCommand, V2VBeacon  # type: ignore[attr-defined]
 from platoon_msgs.msg import Sensing as SensingMsg  # type: ignore[attr-defined]
+from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[attr-defined]
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from nodes.common import Mode, describe, ensure_loopback, load_config, run_nodes
-from platoon.agent import CavAgent
-from platoon.params import Controller, Model
-from platoon.types import Beacon, Command, Sensing
-from platoon_msgs_py import topics
-from platoon_msgs_py.convert import (
-    InvalidMessageError,
-    beacon_from_msg,
-    beacon_to_msg,
-    command_from_msg,
-    peek_beacon_vehicle_id,
-    sensing_from_msg,
+from nodes.common import (
+    Mode,
+    describe,
+    ensure_loopback,
+    load_config,
+    ros_arguments,
+    run_nodes,
 )
-from platoon_msgs_py.qos import COMMAND_QOS, V2V_QOS, v2v_qos
+from platoon.agents.cav import CavAgent
+from platoon.engine import Overrides
+from platoon.errors import UsageError
+from platoon.model.params import Model
+from platoon.scenario.schema import SPEC_CONTROLLER, SPEC_VEHICLE, Num, num
+from platoon.types import Beacon, Command, Sensing, VehicleClass, VehicleParams
+from platoon_msgs_py import topics
+from platoon_msgs_py.channels import BEACONS, COMMAND, SENSING, VEHICLE_PARAMS
+from platoon_msgs_py.convert import InvalidMessageError, peek_beacon_vehicle_id
+from tools.cli import VEHICLE_ID_MAX, ArgumentParser, usage_errors, vehicle_id
 
 HELLO_PERIOD_S = 0.2
+#: The tunable parameters: name -> (description, range; the scenario's where it has one).
+PARAMETERS: dict[str, tuple[str, Num]] = {
+    "time_gap_s": ("h_des, s (eq 11)", num(SPEC_CONTROLLER["time_gap_s"])),
+    "gain_per_s": ("lambda > 0, 1/s (eq 12)", num(SPEC_CONTROLLER["gain_per_s"])),
+    "mass_kg": ("vehicle mass, kg (eqs 1-6)", num(SPEC_VEHICLE["mass_kg"])),
+    "power_kw": ("engine power, kW (eq 1)", num(SPEC_VEHICLE["power_kw"])),
+    "v2v_delay_s": (
+        "real time: injected delay of incoming V2V beacons, s",
+        Num(0.0, lo=0.0, hi=10.0),
+    ),
+    "stale_after_s": (
+        "real time: brake to a stop on data older than this, s",
+        Num(0.5, lo=0.0, hi=60.0, above=True),
+    ),
+}
 
 
 class CavNode(Node):
@@ -49,23 +71,15 @@ class CavNode(Node):
         super().__init__(
             f"cav_{vehicle_id}", namespace=topics.vehicle_namespace(vehicle_id), **kwargs
         )  # type: ignore[arg-type]
-        p = self.declare_parameter
-        p("vehicle_id", vehicle_id, describe("this vehicle's id", read_only=True))
-        p("mode", str(mode), describe("lockstep or realtime", read_only=True))
-        p("time_gap_s", model.controller.time_gap_s, describe("h_des, s (eq 11)"))
-        p("gain_per_s", model.controller.gain_per_s, describe("lambda > 0, 1/s (eq 12)"))
-        p("mass_kg", model.vehicle.mass_kg, describe("vehicle mass, kg (eqs 1-6)"))
-        p("power_kw", model.vehicle.power_kw, describe("engine power, kW (eq 1)"))
-        p("v2v_delay_s", 0.0, describe("real time: injected delay of incoming V2V beacons, s"))
-        p("stale_after_s", 0.5, describe("real time: brake to a stop on data older than this, s"))
+        self._declare_parameters(vehicle_id, model, mode)
         get = self.get_parameter
-        model = replace(
-            model,
-            controller=Controller(get("time_gap_s").value, get("gain_per_s").value),
-            vehicle=replace(
-                model.vehicle, mass_kg=get("mass_kg").value, power_kw=get("power_kw").value
-            ),
+        overrides = Overrides(
+            mass_kg=float(get("mass_kg").value),
+            power_kw=float(get("power_kw").value),
+            time_gap_s=float(get("time_gap_s").value),
+            gain_per_s=float(get("gain_per_s").value),
         )
+        model = overrides.apply(model)
         self.mode = mode
         self.agent = CavAgent.create(vehicle_id, model)
         self.v2v_delay_s = float(get("v2v_delay_s").value)
@@ -78,10 +92,24 @@ class CavNode(Node):
         self._ahead_beacons: deque[tuple[float, Beacon]] = deque(maxlen=64)
         lockstep = mode is Mode.LOCKSTEP
         self._beacon_pub = self.create_publisher(
-            V2VBeacon, topics.BEACONS_TOPIC, v2v_qos(lockstep)
+            V2VBeacon, BEACONS.topic, BEACONS.profile(lockstep)
         )
-        self.create_subscription(SensingMsg, topics.SENSING, self._on_sensing, v2v_qos(lockstep))
-        self.create_subscription(PlatoonCommand, topics.COMMAND, self._on_command, COMMAND_QOS)
+        self.create_subscription(
+            SensingMsg, SENSING.relative, self._on_sensing, SENSING.profile(lockstep)
+        )
+        self.create_subscription(
+            PlatoonCommand, COMMAND.relative, self._on_command, COMMAND.profile(lockstep)
+        )
+        # The parameters this vehicle runs with, latched: the world's referee, the coordinator,
+        # the measures and the plots take them from here (one source of truth).
+        self._params_pub = self.create_publisher(
+            VehicleParamsMsg, VEHICLE_PARAMS.relative, VEHICLE_PARAMS.profile(lockstep)
+        )
+        self._params_pub.publish(
+            VEHICLE_PARAMS.to_msg(
+                VehicleParams(vehicle_id, *(float(v or 0.0) for v in overrides.values()), 0.0)
+            )
+        )
         # The hello: lockstep beacons are reliable and transient local, so one hello reaches
         # the world whenever it matches (repeating it would only fill every reader's history).
         # Real-time beacons are best effort: repeat it on the wall clock until the vehicle
@@ -92,15 +120,70 @@ class CavNode(Node):
         else:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self._hello_timer = self.create_timer(HELLO_PERIOD_S, self._hello, clock=steady)
-            self.create_subscription(
-                V2VBeacon, topics.BEACONS_TOPIC, self._on_beacon, V2V_QOS, raw=True
+            self.create_subscription(  # best effort: accepts reliable and best-effort senders
+                V2VBeacon, BEACONS.topic, self._on_beacon, BEACONS.profile(False), raw=True
             )
             self._tick_timer = self.create_timer(model.step_s, self._tick)
+
+    # ---- parameters ---------------------------------------------------------------------------
+    def _declare_parameters(self, vehicle_id: int, model: Model, mode: Mode) -> None:
+        """Declare the parameters with their ranges; a bad `-p` override is a `UsageError`."""
+        self._step_s = model.step_s
+        self._started = False
+        self._refusal = ""
+        self.add_on_set_parameters_callback(self._check_parameters)
+        defaults = {
+            "time_gap_s": model.controller.time_gap_s,
+            "gain_per_s": model.controller.gain_per_s,
+            "mass_kg": model.vehicle.mass_kg,
+            "power_kw": model.vehicle.power_kw,
+            "v2v_delay_s": 0.0,
+            "stale_after_s": 0.5,
+        }
+        p = self.declare_parameter
+        p("vehicle_id", vehicle_id, describe("this vehicle's id", read_only=True))
+        p("mode", str(mode), describe("lockstep or realtime", read_only=True))
+        for name, (text, spec) in PARAMETERS.items():
+            where = f"cav {vehicle_id}: parameter {name}"
+            try:
+                p(name, defaults[name], describe(text, range_=(spec.lo, spec.hi)))
+            except InvalidParameterTypeException:
+                raise UsageError(f"{where}: must be a number with a point (1.0, not 1)") from None
+            except InvalidParameterValueException:
+                if not self._refusal:  # the descriptor's range refused it, before the callback
+                    given = getattr(self, "_parameter_overrides", {}).get(name)
+                    got = "" if given is None else f", got {given.value!r}"
+                    self._refusal = f"must be {spec.bounds()}{got}"
+                raise UsageError(f"{where}: {self._refusal}") from None
+        self._started = True
+
+    def _check_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """The on-set callback: ranges (exclusive bounds, NaN), time_gap_s >= step_s, and no
+        change after start-up (the agent reads them once)."""
+        for param in parameters:
+            if param.name not in PARAMETERS or not isinstance(param.value, float | int):
+                continue
+            spec = PARAMETERS[param.name][1]
+            if self._started:
+                self._refusal = (
+                    f"is read at start-up only (restart the node with -p {param.name}:=VALUE)"
+                )
+            elif not spec.holds(float(param.value)):
+                self._refusal = f"must be {spec.bounds()}, got {param.value!r}"
+            elif param.name == "time_gap_s" and param.value < self._step_s:
+                self._refusal = (
+                    f"must be at least step_s = {self._step_s:g} s (explicit-step stability), "
+                    f"got {param.value!r}"
+                )
+            else:
+                continue
+            return SetParametersResult(successful=False, reason=self._refusal)
+        return SetParametersResult(successful=True)
 
     # ---- inputs -------------------------------------------------------------------------------
     def _on_command(self, msg: PlatoonCommand) -> None:
         try:
-            command = command_from_msg(msg)
+            command = COMMAND.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored a bad command: {exc}")
             return
@@ -120,7 +203,7 @@ class CavNode(Node):
 
     def _on_sensing(self, msg: SensingMsg) -> None:
         try:
-            sensing = sensing_from_msg(msg)
+            sensing = SENSING.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored bad sensing: {exc}")
             return
@@ -143,7 +226,7 @@ class CavNode(Node):
         from rclpy.serialization import deserialize_message
 
         try:
-            beacon = beacon_from_msg(deserialize_message(raw, V2VBeacon))
+            beacon = BEACONS.from_msg(deserialize_message(raw, V2VBeacon))
         except InvalidMessageError:
             return
         self._ahead_beacons.append((time.monotonic(), beacon))
@@ -154,7 +237,7 @@ class CavNode(Node):
             if self._hello_timer is not None:
                 self._hello_timer.cancel()
             return
-        self._beacon_pub.publish(beacon_to_msg(self.agent.beacon(0, 0.0)))
+        self._beacon_pub.publish(BEACONS.to_msg(self.agent.beacon(0, 0.0)))
 
     def _try_step(self) -> None:
         """Answer the pending sensing in step order, each once its commands have arrived."""
@@ -170,7 +253,7 @@ class CavNode(Node):
             if not self.agent.ready_for(sensing):
                 return
             del self._pending[step]
-            msg = beacon_to_msg(self.agent.step(sensing))
+            msg = BEACONS.to_msg(self.agent.step(sensing))
             self._answered = (step, msg)
             self._beacon_pub.publish(msg)
 
@@ -200,22 +283,20 @@ class CavNode(Node):
             sensing = replace(sensing, hold=True, hold_speed_mps=0.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
         beacon = self.agent.step(sensing, spacing_m=spacing, now_s=now_s)
-        self._beacon_pub.publish(beacon_to_msg(beacon))
+        self._beacon_pub.publish(BEACONS.to_msg(beacon))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`platoon cav`: one or more CAV nodes in this process."""
-    ensure_loopback()
-    args_without_ros = rclpy.utilities.remove_ros_args(argv)
-    parser = argparse.ArgumentParser(prog="platoon cav", description=__doc__.splitlines()[0])
+def build_parser() -> ArgumentParser:
+    """`platoon cav`'s arguments (bad ones: one line, exit 2)."""
+    parser = ArgumentParser(prog="platoon cav", description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--scenario", required=True, help="the run's scenario YAML")
     parser.add_argument(
         "--id",
-        type=int,
+        type=vehicle_id,
         nargs="+",
         required=True,
         dest="ids",
-        help="vehicle id(s) to host in this process",
+        help=f"vehicle id(s) to host in this process (1..{VEHICLE_ID_MAX})",
     )
     parser.add_argument("--mode", choices=[m.value for m in Mode], default=Mode.LOCKSTEP.value)
     parser.add_argument(
@@ -223,14 +304,37 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="exit once every hosted vehicle has left the road",
     )
+    return parser
+
+
+@usage_errors
+def main(argv: list[str] | None = None) -> int:
+    """`platoon cav`: one or more CAV nodes in this process."""
+    ensure_loopback()
+    args_without_ros = ros_arguments(sys.argv if argv is None else argv)
+    parser = build_parser()
     args = parser.parse_args(args_without_ros[1:] if argv is None else args_without_ros)
+    if len(set(args.ids)) != len(args.ids):
+        parser.error("argument --id: a vehicle id is given twice")
     config = load_config(args.scenario)
     rclpy.init(args=argv)
     use_sim_time = Parameter("use_sim_time", Parameter.Type.BOOL, True)
-    cavs = [
-        CavNode(vid, config.model, Mode(args.mode), parameter_overrides=[use_sim_time])
-        for vid in args.ids
-    ]
+    cavs: list[CavNode] = []
+    try:
+        for vid in args.ids:
+            cavs.append(
+                CavNode(
+                    vid,
+                    config.model_of(vid, VehicleClass.CAV),
+                    Mode(args.mode),
+                    parameter_overrides=[use_sim_time],
+                )
+            )
+    except UsageError:  # a bad -p override: nothing ran; leave ROS as we found it
+        for cav in cavs:
+            cav.destroy_node()
+        rclpy.try_shutdown()
+        raise
 
     def drive(executor: rclpy.executors.SingleThreadedExecutor) -> int:
         while rclpy.ok() and not (args.exit_when_done and all(c.done for c in cavs)):

@@ -4,21 +4,30 @@ of ros2/demos, and waiting on conditions while spinning."""
 from __future__ import annotations
 
 import os
-import sys
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable
 from enum import StrEnum
+from types import FrameType
+from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import (
+    SignalHandlerOptions,
+    get_current_signal_handlers_options,
+    install_signal_handlers,
+    uninstall_signal_handlers,
+)
 
-from platoon.corridor_scenario import load_any
-from platoon.multilane import CorridorConfig
-from platoon.scenario import ScenarioError
-from platoon.sim import SimConfig
+from platoon.engine import SimConfig
+from platoon.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ScenarioError, UsageError
+from platoon.scenario import load
+from tools.cli import scenario_message
 
 #: Default time to wait for a node that should answer (a CAV's beacon, the coordinator's step).
 DEFAULT_TIMEOUT_S = 10.0
@@ -36,23 +45,38 @@ def ensure_loopback() -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def load_config(path: str) -> SimConfig | CorridorConfig:
-    """The scenario (single-lane or corridor), or exit 2 with one line naming the bad field."""
+def load_config(path: str) -> SimConfig:
+    """The scenario (single-lane or corridor), or a `UsageError` naming the bad field (one line,
+    exit 2, from `tools.cli.usage_errors`)."""
     try:
-        return load_any(path)
+        return load(path)
     except ScenarioError as exc:
-        fail(f"scenario {path}: {exc}")
+        raise UsageError(scenario_message(path, exc)) from None
 
 
-def fail(message: str) -> None:
-    """One line on stderr and exit code 2 (bad input), never a traceback."""
-    print(f"platoon: error: {message}", file=sys.stderr, flush=True)
-    raise SystemExit(2)
+def ros_arguments(argv: list[str] | None) -> list[str]:
+    """`argv` without its ROS arguments (those after `--ros-args`), or a `UsageError` naming the
+    bad ROS argument (before `rclpy.init`, which would log it on more lines)."""
+    try:
+        return list(rclpy.utilities.remove_ros_args(argv))
+    except RuntimeError as exc:  # rclpy's UnknownROSArgsError, RCLInvalidROSArgsError
+        text = str(exc).split(", at /")[0]
+        if type(exc).__name__ == "UnknownROSArgsError":
+            text = f"unknown ROS arguments {text} (the node's own go before --ros-args)"
+        raise UsageError(f"--ros-args: {text}") from None
 
 
-def describe(text: str, *, read_only: bool = False) -> ParameterDescriptor:
-    """A parameter descriptor (every parameter of the nodes is declared with one)."""
-    return ParameterDescriptor(description=text, read_only=read_only)
+def describe(
+    text: str, *, read_only: bool = False, range_: tuple[float, float] | None = None
+) -> ParameterDescriptor:
+    """A parameter descriptor (every parameter of the nodes is declared with one), with the
+    inclusive range of a floating-point parameter if given (rclpy refuses values outside it)."""
+    descriptor = ParameterDescriptor(description=text, read_only=read_only)
+    if range_ is not None:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=range_[0], to_value=range_[1], step=0.0)
+        ]
+    return descriptor
 
 
 def spin_until(
@@ -80,18 +104,44 @@ def flush_publishers(nodes: Iterable[Node], timeout_s: float = 2.0) -> None:
             publisher.wait_for_all_acked(Duration(nanoseconds=int(remaining * 1e9)))
 
 
+def _note_signals(seen: list[int]) -> dict[int, Any]:
+    """Have rclpy's signal handlers (which shut the context down) also note in `seen` which
+    signal came: they call the handler that was there before them. Returns the Python handlers
+    to restore afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    options = get_current_signal_handlers_options()
+    if options == SignalHandlerOptions.NO:
+        return {}
+    uninstall_signal_handlers()
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for signum, handler in previous.items():
+
+        def note(s: int, frame: FrameType | None, handler: Any = handler) -> None:
+            seen.append(s)
+            if callable(handler):
+                handler(s, frame)  # SIGINT: Python's own, which raises KeyboardInterrupt
+
+        signal.signal(signum, note)
+    install_signal_handlers(options)
+    return previous
+
+
 def run_nodes(
     nodes: Iterable[Node], main: Callable[[SingleThreadedExecutor], int] | None = None
 ) -> int:
     """Spin nodes on one executor until done or Ctrl-C; destroy them and shut down cleanly.
 
     `main`, if given, drives the executor itself (the world's step loop) and returns the exit code.
+    A signal gives 130 (SIGINT) or 143 (SIGTERM).
     """
     executor = SingleThreadedExecutor()
     nodes = list(nodes)
     for node in nodes:
         executor.add_node(node)
     code = 0
+    seen: list[int] = []
+    previous = _note_signals(seen)
     try:
         if main is not None:
             code = main(executor)
@@ -99,14 +149,19 @@ def run_nodes(
             executor.spin()
         flush_publishers(nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
-        code = 130
+        code = EXIT_INTERRUPTED
     except Exception:
         if rclpy.ok():
             raise
-        code = 130  # a signal shut the context down while a callback was being set up
+        code = EXIT_INTERRUPTED  # a signal shut the context down while a callback was set up
     finally:
         for node in nodes:
             node.destroy_node()
         executor.shutdown(timeout_sec=0.5)
         rclpy.try_shutdown()
+        for signum, handler in previous.items():
+            if handler is not None:
+                signal.signal(signum, handler)
+    if seen and code in (0, EXIT_INTERRUPTED):  # stopped by a signal, even if it ended cleanly
+        code = EXIT_TERMINATED if signal.SIGTERM in seen else EXIT_INTERRUPTED
     return code

@@ -1,6 +1,6 @@
 """Coordinator node: dynamic platoon formation for the whole road, lane by lane.
 
-On every /world/state it applies the formation rules (`platoon.coordination.Coordinator`, the
+On every /world/state it applies the formation rules (`platoon.agents.coordinator.Coordinator`, the
 same rules as the embedded engine), sends each CAV whose role, platoon or place changed a command
 on /vehicle_<id>/command, publishes the changed platoons on /platoon/status, and answers the world
 with /platoon/formation_step (the lockstep barrier: which vehicles got which command).
@@ -8,38 +8,43 @@ with /platoon/formation_step (the lockstep barrier: which vehicles got which com
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Iterable
 from typing import Any
 
 import rclpy
 from platoon_msgs.msg import FormationStep as FormationStepMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import PlatoonCommand, PlatoonStatus, WorldState  # type: ignore[attr-defined]
+from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[attr-defined]
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from nodes.common import describe, ensure_loopback, load_config, run_nodes
-from platoon.coordination import Coordinator
-from platoon.types import FormationStep
-from platoon.world import planned_cav_ids
-from platoon_msgs_py import topics
-from platoon_msgs_py.convert import (
-    InvalidMessageError,
-    command_to_msg,
-    formation_step_to_msg,
-    status_to_msg,
-    world_from_msg,
+from nodes.common import describe, ensure_loopback, load_config, ros_arguments, run_nodes
+from platoon.agents.coordinator import Coordinator
+from platoon.engine import SimConfig, announced, planned_cav_ids
+from platoon.types import FormationStep, VehicleClass
+from platoon_msgs_py.channels import (
+    COMMAND,
+    FORMATION_STEP,
+    STATUS,
+    VEHICLE_PARAMS,
+    WORLD_STATE,
 )
-from platoon_msgs_py.qos import COMMAND_QOS, FORMATION_STEP_QOS, STATUS_QOS, WORLD_STATE_QOS
+from platoon_msgs_py.convert import InvalidMessageError
+from tools.cli import ArgumentParser, usage_errors
 
 
 class CoordinatorNode(Node):
     """A thin shell around `Coordinator`."""
 
     def __init__(
-        self, coordinator: Coordinator, planned_cav_ids: Iterable[int] = (), **kwargs: Any
+        self,
+        coordinator: Coordinator,
+        config: SimConfig,
+        planned_cav_ids: Iterable[int] = (),
+        **kwargs: Any,
     ) -> None:
         super().__init__("coordinator", **kwargs)
+        self.config = config
         rules = coordinator.model.platooning
         self.declare_parameter(
             "max_size", rules.max_size, describe("vehicles per platoon", read_only=True)
@@ -57,22 +62,37 @@ class CoordinatorNode(Node):
         self.coordinator = coordinator
         self._command_pubs: dict[int, Any] = {}
         self._last_step: int | None = None
-        self._status_pub = self.create_publisher(
-            PlatoonStatus, topics.PLATOON_STATUS_TOPIC, STATUS_QOS
-        )
+        self._status_pub = self.create_publisher(PlatoonStatus, STATUS.topic, STATUS.profile())
         self._step_pub = self.create_publisher(
-            FormationStepMsg, topics.FORMATION_STEP_TOPIC, FORMATION_STEP_QOS
+            FormationStepMsg, FORMATION_STEP.topic, FORMATION_STEP.profile()
         )
         self.create_subscription(
-            WorldState, topics.WORLD_STATE_TOPIC, self._on_world, WORLD_STATE_QOS
+            WorldState, WORLD_STATE.topic, self._on_world, WORLD_STATE.profile()
         )
         for vid in planned_cav_ids:  # made up front, so a recorder subscribes before the run
             self._command_pub(vid)
+            self.create_subscription(
+                VehicleParamsMsg,
+                VEHICLE_PARAMS.topic_for(vid),
+                self._on_params,
+                VEHICLE_PARAMS.profile(),
+            )
+
+    def _on_params(self, msg: Any) -> None:
+        """A CAV node's announced parameters: its join rule uses its own time gap."""
+        try:
+            params = VEHICLE_PARAMS.from_msg(msg)
+        except InvalidMessageError as exc:
+            self.get_logger().warning(f"ignored bad vehicle parameters: {exc}")
+            return
+        vid = params.vehicle_id
+        model = self.config.model_of(vid, VehicleClass.CAV)
+        self.coordinator.set_overrides(vid, announced(model, params))
 
     def _command_pub(self, vid: int) -> Any:
         pub = self._command_pubs.get(vid)
         if pub is None:
-            pub = self.create_publisher(PlatoonCommand, topics.command_topic(vid), COMMAND_QOS)
+            pub = self.create_publisher(PlatoonCommand, COMMAND.topic_for(vid), COMMAND.profile())
             self._command_pubs[vid] = pub
         return pub
 
@@ -80,17 +100,17 @@ class CoordinatorNode(Node):
         if self._last_step is not None and msg.step <= self._last_step:
             return  # history a transient-local publisher delivered again: decided already
         try:
-            world = world_from_msg(msg)
+            world = WORLD_STATE.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().error(f"ignored a bad world state: {exc}")
             return
         commands, statuses = self.coordinator.decide(world)
         for command in commands:  # transient local: a CAV that matches late still gets them
-            self._command_pub(command.vehicle_id).publish(command_to_msg(command))
+            self._command_pub(command.vehicle_id).publish(COMMAND.to_msg(command))
         for status in statuses:
-            self._status_pub.publish(status_to_msg(status))
+            self._status_pub.publish(STATUS.to_msg(status))
         latest = {c.vehicle_id: c.seq for c in commands}
-        step = formation_step_to_msg(
+        step = FORMATION_STEP.to_msg(
             FormationStep(
                 step=world.step,
                 stamp_s=world.stamp_s,
@@ -106,19 +126,21 @@ class CoordinatorNode(Node):
                 self.destroy_publisher(self._command_pubs.pop(vid))
 
 
+@usage_errors
 def main(argv: list[str] | None = None) -> int:
     """`platoon coordinator`: the platoon-formation node."""
     ensure_loopback()
     ros_argv = ["platoon-coordinator", *(argv or [])]
-    parser = argparse.ArgumentParser(
-        prog="platoon coordinator", description=__doc__.splitlines()[0]
+    parser = ArgumentParser(
+        prog="platoon coordinator", description=(__doc__ or "").splitlines()[0]
     )
     parser.add_argument("--scenario", required=True)
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(ros_argv)[1:])
+    args = parser.parse_args(ros_arguments(ros_argv)[1:])
     config = load_config(args.scenario)
     rclpy.init(args=ros_argv)
     node = CoordinatorNode(
         Coordinator.for_config(config),
+        config,
         planned_cav_ids(config),
         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, True)],
     )

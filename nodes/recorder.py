@@ -2,25 +2,27 @@
 
 Run: ``python -m nodes.recorder --out RUN_DIR [--lockstep | --realtime] [--flush-s 1.0]``.
 It prints ``recorder: ready`` (flushed) on stdout once it subscribes, and finishes the file
-cleanly (summary, footer, ``metadata.yaml``) on SIGINT or SIGTERM.
+cleanly (summary, footer, ``metadata.yaml``) on SIGINT (exit 0) or SIGTERM (exit 143).
 
-- Topics: every name for which :func:`platoon_msgs_py.topics.topic_type` knows a type (the fixed
-  topics, ``/clock`` among them, from the start; per-vehicle ``/vehicle_<id>/sensing`` and
-  ``/command`` as they appear in the graph, checked every :data:`DISCOVERY_PERIOD_S`).
-- QoS: each topic is subscribed as its publishers offer (:func:`offered_profile`, from
-  :mod:`platoon_msgs_py.qos`; ``--lockstep`` or ``--realtime`` says which profile beacons and
-  sensing use): reliable where they are reliable, so a lockstep recording has every message,
+- Topics: every channel of :mod:`platoon_msgs_py.channels` (the fleet-wide ones, ``/clock``
+  among them, from the start; the per-vehicle ``/vehicle_<id>/...`` ones as they appear in the
+  graph, checked every :data:`DISCOVERY_PERIOD_S`).
+- QoS: each topic is subscribed as its publishers offer (:func:`offered_profile`, the channel's
+  QoS; ``--lockstep`` or ``--realtime`` says which, where the two differ, as for beacons and
+  sensing): reliable where they are reliable, so a lockstep recording has every message,
   transient local for the latched platoon status. If the publishers found in the graph offer
   less (a best-effort or volatile publisher), the subscription is remade to match them.
 - Bytes: raw subscriptions, so the file holds exactly the CDR that was sent (never
   ``serialize_message`` output, which has junk padding with these wheels).
 - Times: log time and publish time are the sim time of the latest ``/clock`` received
   (0 before the first); the sequence counts the messages of each channel from 0.
-- Robustness: a chunk is closed and written at least every ``--flush-s`` seconds (wall), so a
-  SIGKILL loses at most about that much and the file stays readable up to there by a
-  streaming reader; :func:`repair` then turns it into a complete recording.
+- Robustness: a chunk is closed and written to the OS after every ``/world/state`` (once per
+  step) and at least every ``--flush-s`` seconds (wall), so a SIGKILL loses at most the step in
+  flight (in lockstep, where steps are paced by the nodes; in real time about 0.1 s) and the
+  file stays readable up to there by a streaming reader; :func:`repair` then turns it into a
+  complete recording.
 
-The file format and :func:`repair` live in :mod:`nodes.runfile` (ROS-free).
+The file format and :func:`repair` live in :mod:`tools.runfile` (ROS-free).
 """
 
 from __future__ import annotations
@@ -43,10 +45,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
-from rclpy.utilities import remove_ros_args
 
-from nodes.runfile import RUN_MCAP, RunWriter, repair
-from platoon_msgs_py import qos, topics
+from nodes.common import ros_arguments
+from platoon.errors import EXIT_TERMINATED, UsageError
+from platoon_msgs_py import channels, qos
+from tools.cli import ArgumentParser, seconds, usage_errors
+from tools.runfile import RUN_MCAP, RunWriter, repair
 
 __all__ = ["READY_LINE", "Recorder", "RunWriter", "main", "offered_profile", "repair"]
 
@@ -62,8 +66,6 @@ SUBSCRIPTION_DEPTH = 5000
 DRAIN_S = 1.0
 """On a stop, messages still arriving are taken for at most this long before closing."""
 
-EXIT_USAGE = 2
-
 
 def _keep_last(depth: int, reliability: Any, durability: Any) -> QoSProfile:
     profile: QoSProfile = QoSProfile(
@@ -76,28 +78,9 @@ def _keep_last(depth: int, reliability: Any, durability: Any) -> QoSProfile:
 
 
 def offered_profile(topic: str, *, lockstep: bool) -> QoSProfile | None:
-    """The QoS the system's publishers of ``topic`` use (:mod:`platoon_msgs_py.qos`), or None.
-
-    Beacons and sensing depend on the mode (:func:`platoon_msgs_py.qos.v2v_qos`).
-    """
-    fixed = {
-        topics.BEACONS_TOPIC: qos.v2v_qos(lockstep),
-        topics.PLATOON_STATUS_TOPIC: qos.STATUS_QOS,
-        topics.FORMATION_STEP_TOPIC: qos.FORMATION_STEP_QOS,
-        topics.WORLD_STATE_TOPIC: qos.WORLD_STATE_QOS,
-        topics.WORLD_EVENTS_TOPIC: qos.WORLD_EVENTS_QOS,
-        topics.CLOCK_TOPIC: qos.CLOCK_QOS,
-    }
-    if topic in fixed:
-        return fixed[topic]
-    vehicle_id = topics.vehicle_id_of_topic(topic)
-    if vehicle_id is None:
-        return None
-    if topic == topics.sensing_topic(vehicle_id):
-        return qos.v2v_qos(lockstep)
-    if topic == topics.command_topic(vehicle_id):
-        return qos.COMMAND_QOS
-    return None
+    """The QoS the system's publishers of ``topic`` use (its channel's), or None if not ours."""
+    channel = channels.of_topic(topic)
+    return None if channel is None else channel.profile(lockstep)
 
 
 def _with_policies(profile: QoSProfile, reliability: Any, durability: Any) -> QoSProfile:
@@ -161,8 +144,8 @@ class Recorder(Node):
         self._last_flush = time.monotonic()
         self.received = 0
         """Messages received (and written) so far."""
-        for name in topics.TOPIC_TYPES:
-            self._add_topic(name, topics.TOPIC_TYPES[name])
+        for channel in channels.FIXED:
+            self._add_topic(channel.topic, channel.type_name)
         self._discover()
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self.create_timer(flush_s, self._flush)
@@ -213,10 +196,11 @@ class Recorder(Node):
         for name, types in self.get_topic_names_and_types():
             if name in self._topics or name in self._skipped:
                 continue
-            msgtype = topics.topic_type(name)
-            if msgtype is None:
+            channel = channels.of_topic(name)
+            if channel is None:
                 self._skipped.add(name)
                 continue
+            msgtype = channel.type_name
             if msgtype not in types:
                 self.get_logger().warning(
                     f"not recording {name}: type {', '.join(types)}, expected {msgtype}"
@@ -252,7 +236,7 @@ class Recorder(Node):
         return qos.offered_qos_yaml(profiles or [state.expected])
 
     def _on_message(self, state: _Topic, data: bytes) -> None:
-        if state.name == topics.CLOCK_TOPIC:
+        if state.name == channels.CLOCK.topic:
             try:
                 self._now_ns = clock_ns(data)
             except (struct.error, IndexError):
@@ -263,7 +247,9 @@ class Recorder(Node):
             )
         self._writer.write(state.channel_id, self._now_ns, data)
         self.received += 1
-        if time.monotonic() - self._last_flush >= self._flush_s:
+        if state.name == channels.WORLD_STATE.topic:
+            self._flush()  # a step begins: everything before it, and its state, to the OS
+        elif time.monotonic() - self._last_flush >= self._flush_s:
             self._flush()
 
     def _flush(self) -> None:
@@ -274,18 +260,9 @@ class Recorder(Node):
 # --- command line ----------------------------------------------------------------------------
 
 
-class _UsageError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> Any:  # argparse's own errors: one line, exit 2
-        raise _UsageError(message)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(
-        prog="recorder",
+    p = ArgumentParser(
+        prog="platoon record",
         description="Record every topic of the platoon system into RUN_DIR/run.mcap.",
     )
     p.add_argument("--out", required=True, metavar="RUN_DIR", help="run directory to write")
@@ -305,7 +282,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--flush-s",
-        type=float,
+        type=seconds(0.01, 3600.0),
         default=1.0,
         metavar="S",
         help="close and write a chunk at least this often, wall seconds (default 1.0)",
@@ -313,31 +290,28 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _error(message: str) -> int:
-    print(f"platoon: error: {message}", file=sys.stderr, flush=True)
-    return EXIT_USAGE
-
-
+@usage_errors
 def main(argv: list[str] | None = None) -> int:
-    """Record until SIGINT or SIGTERM; 0 on a clean stop, 2 on bad arguments."""
+    """Record until SIGINT (then exit 0) or SIGTERM (143); 2 on bad arguments."""
     full = ["recorder", *(sys.argv[1:] if argv is None else argv)]
+    args = _parser().parse_args(ros_arguments(full)[1:])
     try:
-        args = _parser().parse_args(remove_ros_args(full)[1:])
-        if not args.flush_s > 0:
-            raise _UsageError("--flush-s: must be > 0")
         run_dir = Path(args.out)
         run_dir.mkdir(parents=True, exist_ok=True)
         writer = RunWriter(run_dir / RUN_MCAP)
-    except _UsageError as exc:
-        return _error(str(exc))
     except FileExistsError:
-        return _error(f"--out {args.out}: {RUN_MCAP} exists already (one recording per run)")
+        raise UsageError(
+            f"--out {args.out}: {RUN_MCAP} exists already (one recording per run)"
+        ) from None
     except OSError as exc:
-        return _error(f"--out {args.out}: {exc.strerror or exc}")
+        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from None
 
     stop = threading.Event()
 
+    stopped_by: list[int] = []
+
     def on_signal(signum: int, frame: FrameType | None) -> None:
+        stopped_by.append(signum)
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -369,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
         f"-> {writer.path}",
         flush=True,
     )
-    return 0
+    return EXIT_TERMINATED if signal.SIGTERM in stopped_by else 0
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ Run: ``python -m nodes.replay RUN_DIR [--rate R] [--topics T ...] [--exclude T .
 [--no-clock] [--wait-for-subscribers N [--wait-timeout-s S]]``.
 
 - Messages go out in log-time order, each on its recorded topic with the QoS its channel's
-  ``offered_qos_profiles`` names. A volatile publisher keeps a deeper history
+  ``offered_qos_profiles`` names (without them, the channel table's for one of the system's
+  topics; :func:`replay_profile`). A volatile publisher keeps a deeper history
   (:data:`VOLATILE_MIN_DEPTH`; local, no effect on matching), so that a fast replay can still
   resend what a reliable subscriber missed. Before exiting, replay waits (at most
   :data:`FINAL_ACK_TIMEOUT_S`) until reliable subscribers have acknowledged everything; with
@@ -19,8 +20,10 @@ Run: ``python -m nodes.replay RUN_DIR [--rate R] [--topics T ...] [--exclude T .
   N matched subscriptions (at most ``--wait-timeout-s``, default 5 s; then it starts anyway,
   with a warning).
 
-Exit 0 at the end (130 on SIGINT/SIGTERM); bad arguments or an unreadable run: one line
-``platoon: error: ...`` on stderr and exit 2.
+Exit 0 at the end (130 on SIGINT, 143 on SIGTERM); bad arguments or an unreadable run: one line
+``platoon: error: ...`` on stderr and exit 2. A recording cut short (its recorder killed) is
+replayed as far as it goes, after one line on stderr saying what was read and how to finish the
+file; one with no message at all is refused (exit 2).
 """
 
 from __future__ import annotations
@@ -38,13 +41,14 @@ from typing import Any
 
 import yaml
 
-from nodes.runfile import RunError, RunReader
-from platoon_msgs_py import topics
+from platoon.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, RecordingError, UsageError
+from platoon_msgs_py import channels, qos
+from platoon_msgs_py.channels import CLOCK, WORLD_STATE
+from tools.cli import ArgumentParser, usage_errors
+from tools.runfile import RunReader
 
-__all__ = ["main", "profile_from_offered"]
+__all__ = ["main", "profile_from_offered", "replay_profile"]
 
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
 FINAL_ACK_TIMEOUT_S = 4.0
 """Longest wait at the end for reliable subscribers to acknowledge every message."""
 VOLATILE_MIN_DEPTH = 5000
@@ -53,17 +57,8 @@ VOLATILE_MIN_DEPTH = 5000
 _INFINITE_NS = 0x7FFF_FFFF_FFFF_FFFF
 
 
-class UsageError(Exception):
-    """Bad arguments or an unreadable run: one line, exit 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> Any:
-        raise UsageError(message)
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="replay", description="Replay a recorded run onto its topics.")
+    p = ArgumentParser(prog="platoon replay", description="Replay a recorded run onto its topics.")
     p.add_argument("run", metavar="RUN_DIR", help="run directory (or its run.mcap)")
     p.add_argument(
         "--rate",
@@ -201,6 +196,16 @@ def _offered(metadata: Mapping[str, str]) -> list[Mapping[str, Any]]:
     return [i for i in loaded if isinstance(i, Mapping)] if isinstance(loaded, list) else []
 
 
+def replay_profile(topic: str, metadata: Mapping[str, str]) -> Any:
+    """The QoS to replay a channel with: what its publishers offered, else (a recording
+    without QoS metadata) the channel table's lockstep QoS for one of our topics."""
+    offered = _offered(metadata)
+    channel = channels.of_topic(topic)
+    if not offered and channel is not None:
+        offered = [qos.offered_qos_dict(channel.qos)]
+    return profile_from_offered(offered)
+
+
 def _message_class(msgtype: str) -> Any:
     try:
         package, kind, name = msgtype.split("/")
@@ -224,7 +229,7 @@ def _select(reader: RunReader, args: argparse.Namespace) -> list[str]:
         selected = list(recorded)
     excluded = set(args.exclude)
     if args.no_clock:
-        excluded.add(topics.CLOCK_TOPIC)
+        excluded.add(CLOCK.topic)
     return [t for t in selected if t not in excluded]
 
 
@@ -235,11 +240,12 @@ def _run(args: argparse.Namespace, reader: RunReader, selected: list[str]) -> in
     from rclpy.signals import SignalHandlerOptions
     from rosgraph_msgs.msg import Clock
 
-    from platoon_msgs_py import qos
-
     stop = threading.Event()
 
+    stopped_by: list[int] = []
+
     def on_signal(signum: int, frame: FrameType | None) -> None:
+        stopped_by.append(signum)
         stop.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -251,32 +257,33 @@ def _run(args: argparse.Namespace, reader: RunReader, selected: list[str]) -> in
         for cid, channel in reader.channels.items():
             if channel.topic not in selected:
                 continue
-            profile = profile_from_offered(_offered(channel.metadata))
+            profile = replay_profile(channel.topic, channel.metadata)
             if profile.durability == DurabilityPolicy.VOLATILE:
                 profile.depth = max(profile.depth, VOLATILE_MIN_DEPTH)
             if channel.topic not in by_topic:
                 cls = _message_class(reader.msgtype(channel))
                 by_topic[channel.topic] = node.create_publisher(cls, channel.topic, profile)
             publishers[cid] = by_topic[channel.topic]
-        own_clock = not args.no_clock and topics.CLOCK_TOPIC not in by_topic
+        own_clock = not args.no_clock and CLOCK.topic not in by_topic
         clock_pub = None
         if own_clock:
+            clock_qos = CLOCK.profile()
             clock_profile = QoSProfile(
-                history=qos.CLOCK_QOS.history,
-                depth=qos.CLOCK_QOS.depth
-                if qos.CLOCK_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                else max(qos.CLOCK_QOS.depth, VOLATILE_MIN_DEPTH),
-                reliability=qos.CLOCK_QOS.reliability,
-                durability=qos.CLOCK_QOS.durability,
+                history=clock_qos.history,
+                depth=clock_qos.depth
+                if clock_qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                else max(clock_qos.depth, VOLATILE_MIN_DEPTH),
+                reliability=clock_qos.reliability,
+                durability=clock_qos.durability,
             )
-            clock_pub = node.create_publisher(Clock, topics.CLOCK_TOPIC, clock_profile)
+            clock_pub = node.create_publisher(Clock, CLOCK.topic, clock_profile)
 
         all_pubs = list(by_topic.values()) + ([clock_pub] if clock_pub is not None else [])
         if args.wait_for_subscribers > 0 and all_pubs:
             deadline = time.monotonic() + args.wait_timeout_s
             waiting = list(by_topic.items())
             if clock_pub is not None:
-                waiting.append((topics.CLOCK_TOPIC, clock_pub))
+                waiting.append((CLOCK.topic, clock_pub))
             while not stop.is_set():
                 short = [
                     t for t, p in waiting if p.get_subscription_count() < args.wait_for_subscribers
@@ -326,7 +333,9 @@ def _run(args: argparse.Namespace, reader: RunReader, selected: list[str]) -> in
             remaining = max(0.0, deadline - time.monotonic())
             p.wait_for_all_acked(Duration(seconds=remaining))
         print(f"replay: {sent} messages in {elapsed:.2f} s", flush=True)
-        return EXIT_INTERRUPTED if stop.is_set() else 0
+        if not stop.is_set():
+            return 0
+        return EXIT_TERMINATED if signal.SIGTERM in stopped_by else EXIT_INTERRUPTED
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
@@ -334,27 +343,41 @@ def _run(args: argparse.Namespace, reader: RunReader, selected: list[str]) -> in
             signal.signal(s, handler)
 
 
+@usage_errors
 def main(argv: list[str] | None = None) -> int:
     """``replay RUN_DIR [options]``; see the module docstring."""
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    if not args.rate >= 0:
+        raise UsageError("--rate: must be >= 0")
+    if args.wait_for_subscribers < 0:
+        raise UsageError("--wait-for-subscribers: must be >= 0")
+    if not args.wait_timeout_s >= 0:
+        raise UsageError("--wait-timeout-s: must be >= 0")
     try:
-        args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
-        if not args.rate >= 0:
-            raise UsageError("--rate: must be >= 0")
-        if args.wait_for_subscribers < 0:
-            raise UsageError("--wait-for-subscribers: must be >= 0")
-        if not args.wait_timeout_s >= 0:
-            raise UsageError("--wait-timeout-s: must be >= 0")
-        try:
-            reader = RunReader(Path(args.run))
-        except RunError as exc:
-            raise UsageError(str(exc)) from None
-        except OSError as exc:
-            raise UsageError(f"{args.run}: cannot read: {exc.strerror or exc}") from None
-        selected = _select(reader, args)
-        return _run(args, reader, selected)
-    except UsageError as exc:
-        print(f"platoon: error: {exc}", file=sys.stderr, flush=True)
-        return EXIT_USAGE
+        reader = RunReader(Path(args.run))  # a missing or unreadable run: RecordingError
+    except OSError as exc:
+        raise UsageError(f"{args.run}: cannot read: {exc.strerror or exc}") from None
+    _check_usable(reader)
+    selected = _select(reader, args)
+    return _run(args, reader, selected)
+
+
+def _check_usable(reader: RunReader) -> None:
+    """One line on a recording cut short; a `RecordingError` (exit 2) for one with nothing."""
+    if reader.message_count == 0:
+        why = f" ({reader.path.name} {reader.cut})" if reader.cut else ""
+        raise RecordingError(f"{reader.path}: nothing to replay: no messages{why}")
+    if not reader.finished:
+        steps = sum(
+            n for cid, n in reader.message_counts.items()
+            if reader.channels[cid].topic == WORLD_STATE.topic
+        )
+        print(
+            f"replay: read {reader.message_count} messages ({steps} steps) of an unknown number; "
+            f"{reader.repair_hint()}",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

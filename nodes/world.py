@@ -1,10 +1,9 @@
 """Traffic-world node: owns the road and sim time, drives every non-CAV, takes each CAV's beacon
 as that vehicle's state, senses for every CAV, detects collisions, books the paper's measures.
 
-The road is a single lane (`Simulation`) or a multi-lane corridor (`CorridorSimulation`); on a
-corridor the world also runs the arrivals at every origin and MOBIL lane changing for every
-vehicle, CAVs included (the tactical layer stays with the world; a CAV learns its lane and any
-gap-seeking speed cap from its sensing).
+The road is any corridor (a single lane is a corridor of one lane); the world runs the arrivals
+at every origin and lane changing (MOBIL) for every vehicle, CAVs included (the tactical layer
+stays with the world; a CAV learns its lane and any gap-seeking speed cap from its sensing).
 
 Lockstep (default): step k + 1 starts only once the coordinator has decided step k and every live
 CAV has reported its state for step k + 1, so a run depends only on its scenario and seed. A CAV
@@ -15,7 +14,6 @@ wall-clock timer, with each CAV's latest beacon as its state.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -26,6 +24,7 @@ import rclpy
 from platoon_msgs.msg import FormationStep as FormationStepMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import Sensing as SensingMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import V2VBeacon, WorldState  # type: ignore[attr-defined]
+from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import WorldEvent as WorldEventMsg
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -39,40 +38,36 @@ from nodes.common import (
     describe,
     ensure_loopback,
     load_config,
+    ros_arguments,
     run_nodes,
     spin_until,
 )
-from platoon.metrics import moe
-from platoon.multilane import CorridorConfig, CorridorResult
-from platoon.sim import ReportedState, SimConfig
-from platoon.types import Beacon, EventKind, FormationStep, VehicleClass, WorldEvent, WorldSnapshot
-from platoon.world import (
-    View,
-    done,
-    engine,
+from platoon.agents.world import (
+    dead_reckon,
     finish,
     implausible,
-    planned_cav_ids,
     sensings,
     snapshot,
-    upcoming_cav_ids,
 )
-from platoon_msgs_py import topics
-from platoon_msgs_py.convert import (
-    InvalidMessageError,
-    beacon_from_msg,
-    event_to_msg,
-    formation_step_from_msg,
-    sensing_to_msg,
-    world_to_msg,
+from platoon.engine import ReportedState, SimConfig, Simulation, announced, planned_cav_ids
+from platoon.errors import RunFailedError
+from platoon.metrics import moe
+from platoon.road.traffic import Neighbours
+from platoon.types import Beacon, EventKind, FormationStep, VehicleClass, WorldEvent, WorldSnapshot
+from platoon_msgs_py import channels
+from platoon_msgs_py.channels import (
+    BEACONS,
+    CLOCK,
+    COMMAND,
+    FORMATION_STEP,
+    SENSING,
+    VEHICLE_PARAMS,
+    WORLD_EVENTS,
+    WORLD_STATE,
 )
-from platoon_msgs_py.qos import (
-    CLOCK_QOS,
-    FORMATION_STEP_QOS,
-    WORLD_EVENTS_QOS,
-    WORLD_STATE_QOS,
-    v2v_qos,
-)
+from platoon_msgs_py.convert import InvalidMessageError
+from tools.cli import ArgumentParser, check_parent_dir, seconds, usage_errors
+from tools.isolation import GRAPH_CHECK_S, LINGER_S, another_run
 
 #: The recorder's node name (with --recorded the world starts once it listens to every topic).
 RECORDER_NODE = "platoon_recorder"
@@ -90,24 +85,10 @@ def _percentiles(latency_ns: list[int]) -> dict[str, float] | None:
     }
 
 
-def dead_reckon(beacon: Beacon, at_s: float) -> ReportedState:
-    """A CAV's state at `at_s` from its latest beacon, at constant acceleration (never
-    reversing): real time only, where beacons and world ticks are not aligned."""
-    ahead_s = max(at_s - beacon.stamp_s, 0.0)
-    v, a = beacon.speed_mps, beacon.accel_mps2
-    if a < 0.0 and v + a * ahead_s < 0.0:
-        x, v_end = beacon.position_m + v * v / (-2.0 * a), 0.0
-    else:
-        x, v_end = beacon.position_m + v * ahead_s + 0.5 * a * ahead_s**2, v + a * ahead_s
-    return ReportedState(x, v_end, a, beacon.role, beacon.platoon_id)
-
-
 class WorldNode(Node):
     """The traffic world around one engine (single-lane or corridor)."""
 
-    def __init__(
-        self, config: SimConfig | CorridorConfig, mode: Mode, timeout_s: float, **kwargs: Any
-    ) -> None:
+    def __init__(self, config: SimConfig, mode: Mode, timeout_s: float, **kwargs: Any) -> None:
         super().__init__("world", **kwargs)
         self.declare_parameter("mode", str(mode), describe("lockstep or realtime", read_only=True))
         self.declare_parameter(
@@ -118,7 +99,7 @@ class WorldNode(Node):
         self.config = config
         self.mode = mode
         self.timeout_s = float(self.get_parameter("cav_timeout_s").value)
-        self.sim = engine(config)
+        self.sim = Simulation(config)
         self.expected_cavs = set(planned_cav_ids(config))
         self.taken_over: set[int] = set()
         self.events: list[WorldEvent] = []
@@ -128,19 +109,21 @@ class WorldNode(Node):
         self._beacon_seen_s: dict[int, float] = {}
         self._formation: dict[int, FormationStep] = {}
         self._sensing_pubs: dict[int, Any] = {}
+        self._params: set[int] = set()  # CAVs whose announced parameters arrived
+        self._graph_checked_s = 0.0
         lockstep = mode is Mode.LOCKSTEP
-        self._clock_pub = self.create_publisher(Clock, topics.CLOCK_TOPIC, CLOCK_QOS)
+        self._clock_pub = self.create_publisher(Clock, CLOCK.topic, CLOCK.profile())
         self._state_pub = self.create_publisher(
-            WorldState, topics.WORLD_STATE_TOPIC, WORLD_STATE_QOS
+            WorldState, WORLD_STATE.topic, WORLD_STATE.profile()
         )
         self._event_pub = self.create_publisher(
-            WorldEventMsg, topics.WORLD_EVENTS_TOPIC, WORLD_EVENTS_QOS
+            WorldEventMsg, WORLD_EVENTS.topic, WORLD_EVENTS.profile()
         )
         self.create_subscription(
-            V2VBeacon, topics.BEACONS_TOPIC, self._on_beacon, v2v_qos(lockstep)
+            V2VBeacon, BEACONS.topic, self._on_beacon, BEACONS.profile(lockstep)
         )
         self.create_subscription(
-            FormationStepMsg, topics.FORMATION_STEP_TOPIC, self._on_formation, FORMATION_STEP_QOS
+            FormationStepMsg, FORMATION_STEP.topic, self._on_formation, FORMATION_STEP.profile()
         )
         self.command_seq: dict[int, int] = {}
         self.started_wall_s = 0.0
@@ -152,7 +135,7 @@ class WorldNode(Node):
     # ---- inputs -------------------------------------------------------------------------------
     def _on_beacon(self, msg: V2VBeacon, info: Any) -> None:
         try:
-            beacon = beacon_from_msg(msg)
+            beacon = BEACONS.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored a bad beacon: {exc}")
             return
@@ -168,35 +151,54 @@ class WorldNode(Node):
 
     def _on_formation(self, msg: FormationStepMsg) -> None:
         try:
-            step = formation_step_from_msg(msg)
+            step = FORMATION_STEP.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored a bad formation step: {exc}")
             return
         self._formation[step.step] = step
+
+    def _on_params(self, msg: Any) -> None:
+        """A CAV node's announced parameters: its referee bounds, fuel and measures use them."""
+        try:
+            params = VEHICLE_PARAMS.from_msg(msg)
+        except InvalidMessageError as exc:
+            self.get_logger().warning(f"ignored bad vehicle parameters: {exc}")
+            return
+        vid = params.vehicle_id
+        if vid not in self.expected_cavs:
+            return
+        self.sim.set_overrides(vid, announced(self.config.model_of(vid, VehicleClass.CAV), params))
+        self._params.add(vid)
 
     # ---- outputs ------------------------------------------------------------------------------
     def _sensing_pub(self, vid: int) -> Any:
         pub = self._sensing_pubs.get(vid)
         if pub is None:
             pub = self.create_publisher(
-                SensingMsg, topics.sensing_topic(vid), v2v_qos(self.mode is Mode.LOCKSTEP)
+                SensingMsg, SENSING.topic_for(vid), SENSING.profile(self.mode is Mode.LOCKSTEP)
             )
             self._sensing_pubs[vid] = pub
+            self.create_subscription(
+                VehicleParamsMsg,
+                VEHICLE_PARAMS.topic_for(vid),
+                self._on_params,
+                VEHICLE_PARAMS.profile(),
+            )
         return pub
 
     def _event(self, kind: EventKind, vid: int, detail: str) -> None:
         event = WorldEvent(self.sim.step_index, self.sim.time_s, kind, vid, detail)
         self.events.append(event)
-        self._event_pub.publish(event_to_msg(event))
+        self._event_pub.publish(WORLD_EVENTS.to_msg(event))
         if kind in (EventKind.TAKEOVER, EventKind.COLLISION):
             self.get_logger().warning(f"{kind.name.lower()} of vehicle {vid}: {detail}")
 
-    def _publish_state(self, view: View) -> WorldSnapshot:
-        snap = snapshot(self.sim, view)
+    def _publish_state(self) -> WorldSnapshot:
+        snap = snapshot(self.sim)
         clock = Clock()
         clock.clock = Time(nanoseconds=round(snap.stamp_s * 1e9)).to_msg()
         self._clock_pub.publish(clock)
-        self._state_pub.publish(world_to_msg(snap))
+        self._state_pub.publish(WORLD_STATE.to_msg(snap))
         return snap
 
     def _live_cavs(self, snap: WorldSnapshot) -> list[int]:
@@ -204,10 +206,11 @@ class WorldNode(Node):
         return [v for v in ids if v not in self.taken_over]
 
     def _ready(self, vid: int) -> bool:
-        """A CAV node is up: its hello arrived and its sensing subscription is in the graph."""
-        if vid not in self._hello:
+        """A CAV node is up: its hello and its parameters arrived and its sensing subscription
+        is in the graph."""
+        if vid not in self._hello or vid not in self._params:
             return False
-        subs = self.get_subscriptions_info_by_topic(topics.sensing_topic(vid))
+        subs = self.get_subscriptions_info_by_topic(SENSING.topic_for(vid))
         return any(info.node_name == f"cav_{vid}" for info in subs)
 
     def take_over(self, vid: int, reason: str) -> None:
@@ -239,13 +242,24 @@ class WorldNode(Node):
         bye = Sensing(
             vid, False, 0, 0.0, 0.0, 0.0, 0.0, self.sim.time_s, self.sim.step_index, on_road=False
         )
-        self._sensing_pub(vid).publish(sensing_to_msg(bye))
+        self._sensing_pub(vid).publish(SENSING.to_msg(bye))
 
     # ---- the run ------------------------------------------------------------------------------
+    def check_alone(self, executor: SingleThreadedExecutor) -> None:
+        """Fail the run if another run's nodes are on this domain (`tools.isolation`)."""
+        now = time.monotonic()
+        if now - self._graph_checked_s >= GRAPH_CHECK_S:
+            self._graph_checked_s = now
+            message = another_run(self.get_node_names_and_namespaces(), self.expected_cavs)
+            if message:
+                self.get_logger().error(message)
+                spin_until(executor, lambda: False, LINGER_S)  # seen by the other run, too
+                raise RunFailedError(message)
+
     def run_lockstep(self, executor: SingleThreadedExecutor) -> int:
         """Step to the end in lockstep; 0, or 1 if the coordinator stopped answering."""
         self.started_wall_s = time.monotonic()
-        while not done(self.sim) and rclpy.ok():
+        while not self.sim.done and rclpy.ok():
             if not self._lockstep_step(executor):
                 return 1
         self.finished_wall_s = time.monotonic()
@@ -254,13 +268,14 @@ class WorldNode(Node):
 
     def _lockstep_step(self, executor: SingleThreadedExecutor) -> bool:
         """One step: state out, the coordinator's decision in, sensing out, every beacon in."""
+        self.check_alone(executor)
         self._admit(executor)
         view = self.sim.begin_step()
         on_road = self.sim.vehicles
         for vid in on_road["vehicle_id"][on_road["vehicle_class"] == VehicleClass.CAV].tolist():
             if vid not in self._hello and vid not in self.taken_over:
                 self.take_over(vid, "its node never came up")
-        snap = self._publish_state(view)
+        snap = self._publish_state()
         step = snap.step
         if not spin_until(executor, lambda: step in self._formation, self.timeout_s):
             self.get_logger().error(f"the coordinator did not answer step {step}")
@@ -270,7 +285,7 @@ class WorldNode(Node):
         live = self._live_cavs(snap)
         for sensing in sensings(self.sim, view, self.command_seq):
             if sensing.vehicle_id in live:
-                self._sensing_pub(sensing.vehicle_id).publish(sensing_to_msg(sensing))
+                self._sensing_pub(sensing.vehicle_id).publish(SENSING.to_msg(sensing))
         # Reliable, transient-local topics: nothing is re-sent; a node that does not answer in
         # time is down (or hung), and is taken over below.
         spin_until(
@@ -291,7 +306,7 @@ class WorldNode(Node):
                 float(snap.speed_mps[i]),
                 beacon.position_m,
                 beacon.speed_mps,
-                self.config.model,
+                self.sim.model_of(vid, VehicleClass.CAV),
             )
             if why is not None:
                 self.take_over(vid, f"implausible state for step {step + 1}: {why}")
@@ -312,7 +327,7 @@ class WorldNode(Node):
 
     def _admit(self, executor: SingleThreadedExecutor) -> None:
         """Lockstep: before a CAV enters, wait (sim time stands still) for its node to be up."""
-        for vid in upcoming_cav_ids(self.sim):
+        for vid in self.sim.upcoming_cav_ids():
             if vid in self.expected_cavs and vid not in self._up:
                 self._sensing_pub(vid)
                 if spin_until(executor, lambda v=vid: self._ready(v), self.timeout_s):
@@ -335,10 +350,11 @@ class WorldNode(Node):
             return any(info.node_name == RECORDER_NODE for info in subs)
 
         def all_up() -> bool:
-            return all(recorded(t) for t in topics.TOPIC_TYPES) and all(
+            self.check_alone(executor)
+            return all(recorded(c.topic) for c in channels.FIXED) and all(
                 self._ready(v)
-                and recorded(topics.sensing_topic(v))
-                and recorded(topics.command_topic(v))
+                and recorded(SENSING.topic_for(v))
+                and recorded(COMMAND.topic_for(v))
                 for v in missing
             )
 
@@ -347,7 +363,9 @@ class WorldNode(Node):
             late = [v for v in missing if not self._ready(v)]
             self.get_logger().warning(f"CAV nodes not up after {timeout_s:g} s: {late}")
 
-    def _finish(self, view: View, snap: WorldSnapshot, reported: dict[int, ReportedState]) -> None:
+    def _finish(
+        self, view: Neighbours, snap: WorldSnapshot, reported: dict[int, ReportedState]
+    ) -> None:
         collisions = self.sim.collisions
         finish(self.sim, view, reported)
         self._book_exits_and_collisions(snap, collisions)
@@ -363,10 +381,11 @@ class WorldNode(Node):
         dt = self.config.model.step_s
         self.started_wall_s = time.monotonic()
         next_tick = self.started_wall_s
-        while not done(self.sim) and rclpy.ok():
+        while not self.sim.done and rclpy.ok():
+            self.check_alone(executor)
             self._admit_realtime()
             view = self.sim.begin_step()
-            snap = self._publish_state(view)
+            snap = self._publish_state()
             now = time.monotonic()
             reported = {}
             for vid in self._live_cavs(snap):
@@ -386,7 +405,7 @@ class WorldNode(Node):
                     reported[vid] = dead_reckon(beacon, snap.stamp_s + dt)
             for s in sensings(self.sim, view, self.command_seq):
                 if s.vehicle_id in reported or s.vehicle_id not in self.taken_over:
-                    self._sensing_pub(s.vehicle_id).publish(sensing_to_msg(s))
+                    self._sensing_pub(s.vehicle_id).publish(SENSING.to_msg(s))
             self._finish(view, snap, reported)
             next_tick += dt
             wait_s = next_tick - time.monotonic()
@@ -397,7 +416,7 @@ class WorldNode(Node):
         return 0
 
     def _admit_realtime(self) -> None:
-        for vid in upcoming_cav_ids(self.sim):
+        for vid in self.sim.upcoming_cav_ids():
             self._sensing_pub(vid)
             self._entered_at[vid] = time.monotonic()
 
@@ -407,13 +426,9 @@ class WorldNode(Node):
         result = self.sim.result()
         wall = self.finished_wall_s - self.started_wall_s
         simulated_s = result.steps * self.config.model.step_s
-        extra = (
-            {"lane_changes": result.lane_changes, "missed_exits": result.missed_exits}
-            if isinstance(result, CorridorResult)
-            else {}
-        )
         return {
-            **extra,
+            "lane_changes": result.lane_changes,
+            "missed_exits": result.missed_exits,
             "mode": str(self.mode),
             "seed": self.config.seed,
             "duration_s": self.config.duration_s,
@@ -433,22 +448,20 @@ class WorldNode(Node):
         }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """`platoon world`: the traffic-world node."""
-    ensure_loopback()
-    ros_argv = ["platoon-world", *(argv or [])]
-    parser = argparse.ArgumentParser(prog="platoon world", description=__doc__.splitlines()[0])
+def build_parser() -> ArgumentParser:
+    """`platoon world`'s arguments (bad ones: one line, exit 2)."""
+    parser = ArgumentParser(prog="platoon world", description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--scenario", required=True)
     parser.add_argument("--mode", choices=[m.value for m in Mode], default=Mode.LOCKSTEP.value)
     parser.add_argument(
         "--timeout-s",
-        type=float,
+        type=seconds(0.1, 3600.0),
         default=DEFAULT_TIMEOUT_S,
         help="wall time a CAV (or the coordinator) may take to answer, s",
     )
     parser.add_argument(
         "--startup-timeout-s",
-        type=float,
+        type=seconds(1.0, 86400.0),
         default=120.0,
         help="wall time the CAV nodes have to come up before the run starts, s",
     )
@@ -458,11 +471,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="a recorder runs: start only once it listens to every topic",
     )
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(ros_argv)[1:])
-    if not args.timeout_s > 0:
-        from nodes.common import fail
+    return parser
 
-        fail("--timeout-s: must be > 0")
+
+@usage_errors
+def main(argv: list[str] | None = None) -> int:
+    """`platoon world`: the traffic-world node."""
+    ensure_loopback()
+    ros_argv = ["platoon-world", *(argv or [])]
+    args = build_parser().parse_args(ros_arguments(ros_argv)[1:])
+    if args.summary is not None:  # written at the end: its directory must be there now
+        check_parent_dir(args.summary, "--summary")
     config = load_config(args.scenario)
     rclpy.init(args=ros_argv)
     node = WorldNode(

@@ -23,6 +23,12 @@ class Role(IntEnum):
     JOINING = 3  #: catching up with a platoon ahead, at most catch-up speed for a limited time
 
 
+def controlled_mask(role: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Platoon followers and joiners: the vehicles the controller drives (eq 13); the others
+    (humans, leaders, CAVs alone) drive by the RPA (eq 10)."""
+    return np.asarray((role == Role.FOLLOWER) | (role == Role.JOINING), dtype=bool)
+
+
 class VehicleClass(IntEnum):
     """The paper's two classes of the same car."""
 
@@ -139,6 +145,18 @@ class PlatoonStatus:
     speed_mps: float  #: platoon (leader) speed
     max_size: int
     stamp_s: float
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """The parameters a CAV node announces it runs with (latched, one per vehicle)."""
+
+    vehicle_id: int
+    mass_kg: float  #: vehicle mass (eqs 1-6)
+    power_kw: float  #: engine power (eq 1)
+    time_gap_s: float  #: the controller's desired time gap h_des (eq 11)
+    gain_per_s: float  #: the controller's gain lambda (eq 12)
+    stamp_s: float  #: sim time of the announcement
 
 
 def _empty_f() -> NDArray[np.float64]:

@@ -15,21 +15,21 @@ import functools
 import os
 import struct
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final
+from typing import Any, Final, TypeVar
 
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from platoon_msgs_py import MSG_PACKAGE
-
-if TYPE_CHECKING:
-    from platoon.types import WorldSnapshot
+from platoon_msgs_py import MSG_PACKAGE, ROAD_FRAME, channels
+from platoon_msgs_py.fields import Message, WireStamp
 
 __all__ = [
     "MSG_NAMES",
     "MSG_TYPES",
     "deserialize",
+    "encode",
+    "encode_clock",
     "msg_dir",
     "msg_texts",
     "ros2msg_schema",
@@ -39,16 +39,10 @@ __all__ = [
     "typestore",
 ]
 
-MSG_NAMES: Final = (
-    "V2VBeacon",
-    "Sensing",
-    "PlatoonCommand",
-    "PlatoonStatus",
-    "WorldState",
-    "FormationStep",
-    "WorldEvent",
-)
-"""Short names of the platoon_msgs messages."""
+T = TypeVar("T")
+
+MSG_NAMES: Final = tuple(m.name for m in channels.MESSAGES if m.package == MSG_PACKAGE)
+"""Short names of the platoon_msgs messages (those of the channel table, in its order)."""
 
 
 def type_name(short: str) -> str:
@@ -108,8 +102,8 @@ def deserialize(data: bytes | memoryview, msgtype: str, *, strict: bool = True) 
     """CDR bytes (from a raw subscription or a recording) to a rosbags message.
 
     ``msgtype`` is a full type name (``platoon_msgs/msg/V2VBeacon``, ``rosgraph_msgs/msg/Clock``,
-    ...). The result has the message's fields as attributes; arrays are numpy arrays. The
-    ``*_from_msg`` functions of :mod:`platoon_msgs_py.convert` accept it.
+    ...). The result has the message's fields as attributes; arrays are numpy arrays. A
+    channel's ``from_msg`` (:mod:`platoon_msgs_py.channels`) accepts it.
 
     ``strict`` (rosbags' own check) rejects data with more than 3 bytes left over after the
     message. Pass ``strict=False`` for the bytes of ``rclpy.serialization.serialize_message``:
@@ -151,44 +145,24 @@ def type_hash(msgtype: str) -> str:
     return typestore().hash_rihs01(msgtype)
 
 
-_WORLD_DTYPES: Final = {
-    "vehicle_id": "uint32",
-    "vehicle_class": "uint8",
-    "lane": "int8",
-    "position_m": "float64",
-    "speed_mps": "float64",
-    "accel_mps2": "float64",
-    "length_m": "float32",
-    "platoon_id": "uint32",
-    "role": "uint8",
-    "fuel_rate_lps": "float64",
-}
-
-
 def _stamp(store: Typestore, stamp_ns: int) -> Any:
     return store.types["builtin_interfaces/msg/Time"](
         sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000
     )
 
 
-def encode_world_state(snapshot: WorldSnapshot, stamp_ns: int) -> bytes:
-    """A ``platoon.types.WorldSnapshot`` as ``WorldState`` CDR bytes, without rclpy (what the
-    embedded engine records; the same bytes the world node sends for the same state)."""
-    import numpy as np
-
+def encode(message: Message[T], obj: T) -> bytes:
+    """A core dataclass as CDR bytes of its message, without rclpy (what the embedded engine
+    records): checked as ``to_msg`` checks it, and the same values, so the same bytes up to
+    padding (rosbags writes zeros) as a node's message."""
     store = typestore()
-    header = store.types["std_msgs/msg/Header"](stamp=_stamp(store, stamp_ns), frame_id="road")
-    arrays = {
-        name: np.ascontiguousarray(getattr(snapshot, name), dtype=dtype)
-        for name, dtype in _WORLD_DTYPES.items()
-    }
-    message = store.types[type_name("WorldState")](
-        header=header,
-        step=int(snapshot.step),
-        collisions=int(snapshot.collisions),
-        **arrays,
-    )
-    return serialize(message, type_name("WorldState"))
+    types = store.types
+    values = message.wire(obj)
+    for name, value in values.items():
+        if isinstance(value, WireStamp):
+            stamp = types["builtin_interfaces/msg/Time"](sec=value.sec, nanosec=value.nanosec)
+            values[name] = types["std_msgs/msg/Header"](stamp=stamp, frame_id=ROAD_FRAME)
+    return serialize(types[message.type_name](**values), message.type_name)
 
 
 def encode_clock(stamp_ns: int) -> bytes:

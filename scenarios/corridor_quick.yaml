@@ -1,4 +1,4 @@
-# The quick profile of the paper's studies (python -m platoon.experiments table3|table4 --quick):
+# The quick profile of the paper's studies (platoon study table3|table4 --quick):
 # corridor_study.yaml cut down so that a whole study runs in well under a minute on 2 cores. Three
 # km of 3 lanes (six 500 m links), an on-ramp whose merge is the bottleneck and an off-ramp;
 # demand for 150 s, the run long enough for everyone to leave. The numbers are a smoke test of the

@@ -1,7 +1,7 @@
 # A small freeway corridor: 3 km of 3 lanes (six 500 m links, the paper's average link), one
 # on-ramp and one off-ramp, 50 % CAVs under the paper's configuration E (platooning on the two
 # leftmost lanes, at most 22 per platoon, platoons per link). Demand flows for 250 s; the run lasts
-# long enough for everyone to leave. Loaded by platoon.corridor_scenario.load_corridor.
+# long enough for everyone to leave. Loaded by platoon.scenario.load.
 name: corridor_small
 description: Three-lane corridor with an on-ramp and an off-ramp, configuration E, 50 % CAVs.
 seed: 1

@@ -1,4 +1,4 @@
-# The corridor of the paper's studies (python -m platoon.experiments table3|table4): a stand-in
+# The corridor of the paper's studies (platoon study table3|table4): a stand-in
 # for the downtown Los Angeles freeways (paper p. 6 and 10). 14 km of 4 lanes in 28 links of 500 m
 # (the paper's average link), one hour of OD demand; the run lasts until everyone has left.
 # Calibrated so that without platooning the freeway itself congests at merge bottlenecks, as the

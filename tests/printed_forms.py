@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from platoon.params import GRAVITY_MPS2, KMH_PER_MPS, Road, Vehicle
+from platoon.model.params import GRAVITY_MPS2, KMH_PER_MPS, Road, Vehicle
 
 
 def rolling_resistance_n(speed_mps: float, vehicle: Vehicle, road: Road) -> float:

@@ -38,7 +38,7 @@ def platoon(
 ) -> subprocess.CompletedProcess[str]:
     """`platoon ARGS` in a subprocess."""
     proc = subprocess.run(
-        [sys.executable, "-m", "nodes.cli", *args],
+        [sys.executable, "-m", "tools.cli", *args],
         cwd=ROOT,
         env=env or ros_env(),
         capture_output=True,

@@ -8,8 +8,8 @@ import numpy as np
 import printed_forms as printed
 import pytest
 
-from platoon.carfollowing import VanAerde, collision_accel_mps2, kinematic_decel_mps2
-from platoon.params import Road, Vehicle, kmh
+from platoon.model.carfollowing import VanAerde, collision_accel_mps2, kinematic_decel_mps2
+from platoon.model.params import Road, Vehicle, kmh
 
 ROAD = Road()
 VA = VanAerde.from_road(ROAD)

@@ -9,9 +9,18 @@ import numpy as np
 import printed_forms as printed
 import pytest
 
-from platoon.control import MotionPlanner, integrate, spacing_error_m, time_gap_accel_mps2
-from platoon.dynamics import max_accel_mps2, throttle_accel_mps2
-from platoon.params import Controller, FollowerSteadyState, Model, Platooning, Road, Vehicle, kmh
+from platoon.behaviour.controller import CONTROLLERS, TimeGapController, spacing_error_m
+from platoon.behaviour.planner import MotionPlanner, integrate
+from platoon.model.dynamics import max_accel_mps2, throttle_accel_mps2
+from platoon.model.params import (
+    Controller,
+    FollowerSteadyState,
+    Model,
+    Platooning,
+    Road,
+    Vehicle,
+    kmh,
+)
 
 ROAD = Road()
 
@@ -70,7 +79,12 @@ def test_corrected_law_is_eq_14_expanded() -> None:
         + vl
         - (1 + ctrl.gain_per_s * ctrl.time_gap_s) * v
     ) / ctrl.time_gap_s
-    assert time_gap_accel_mps2(s, v, vl, ctrl, ROAD.jam_spacing_m) == pytest.approx(eq14)
+    law = TimeGapController(ctrl.time_gap_s, ctrl.gain_per_s, ROAD.jam_spacing_m)
+    a = law.accel_mps2(np.array([s]), np.array([v]), np.array([vl]), np.zeros(1))
+    assert a[0] == pytest.approx(eq14)
+    # the scenario's default law is this one, with the model's parameters
+    model = Model(controller=ctrl)
+    assert CONTROLLERS[model.controller.law](model) == law
 
 
 def test_commands_respect_the_bounds() -> None:

@@ -7,27 +7,26 @@ from dataclasses import replace
 
 import numpy as np
 
-from platoon.agent import CavAgent
-from platoon.coordination import Coordinator
-from platoon.corridor_scenario import load_corridor
-from platoon.multilane import CorridorConfig, CorridorSimulation
-from platoon.sim import Demand, Incident, ReportedState, SimConfig, Simulation
+from platoon.agents.cav import CavAgent
+from platoon.agents.coordinator import Coordinator
+from platoon.agents.world import finish, sensings, snapshot
+from platoon.engine import Demand, Incident, ReportedState, SimConfig, Simulation, single_lane
+from platoon.scenario import load
 from platoon.types import VehicleClass
-from platoon.world import Engine, done, engine, finish, sensings, snapshot
 
 
-def run_protocol(config: SimConfig | CorridorConfig) -> Engine:
+def run_protocol(config: SimConfig) -> Simulation:
     """World + coordinator + one agent per CAV in lockstep, as the nodes run them (no ROS)."""
-    sim = engine(config)
+    sim = Simulation(config)
     coordinator = Coordinator.for_config(config)
     agents: dict[int, CavAgent] = {}
-    while not done(sim):
+    while not sim.done:
         view = sim.begin_step()
-        snap = snapshot(sim, view)
+        snap = snapshot(sim)
         snap.stamp_s = round(snap.stamp_s * 1e9) / 1e9  # as it travels: integer nanoseconds
         commands, _ = coordinator.decide(snap)
         for vid in snap.vehicle_id[snap.vehicle_class == VehicleClass.CAV].tolist():
-            agents.setdefault(vid, CavAgent.create(vid, config.model))
+            agents.setdefault(vid, CavAgent.create(vid, config.model_of(vid, VehicleClass.CAV)))
         for command in commands:
             agents[command.vehicle_id].apply(command)
         reported = {}
@@ -48,7 +47,7 @@ def run_protocol(config: SimConfig | CorridorConfig) -> Engine:
 
 
 def test_protocol_reproduces_the_embedded_engine_exactly() -> None:
-    config = SimConfig(
+    config = single_lane(
         duration_s=240.0,
         road_length_m=1500.0,
         record_trajectories=True,
@@ -69,9 +68,9 @@ def test_protocol_reproduces_the_embedded_engine_exactly() -> None:
 
 def test_protocol_reproduces_the_corridor_engine_exactly() -> None:
     """Lanes, ramps, MOBIL, exits, per-link platoons on two lanes: the same trips bit for bit."""
-    base = load_corridor("scenarios/corridor_small.yaml")
+    base = load("scenarios/corridor_small.yaml")
     config = replace(base, duration_s=150.0, demand_until_s=60.0, record_trajectories=True)
-    embedded = CorridorSimulation(config).run()
+    embedded = Simulation(config).run()
     distributed = run_protocol(config).result()
     a, b = embedded.trajectories, distributed.trajectories
     assert a.size > 10_000 and a.size == b.size
@@ -85,8 +84,8 @@ def test_protocol_reproduces_the_corridor_engine_exactly() -> None:
 
 def test_world_referees_reported_states() -> None:
     """A CAV reporting a state its own bounds cannot reach (eqs 5, 6) is caught."""
-    from platoon.params import Model
-    from platoon.world import implausible
+    from platoon.agents.world import implausible
+    from platoon.model.params import Model
 
     model = Model()
     x, v = 100.0, 20.0

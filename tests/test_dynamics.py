@@ -5,14 +5,14 @@ from __future__ import annotations
 import printed_forms as printed
 import pytest
 
-from platoon.dynamics import (
+from platoon.model.dynamics import (
     aero_resistance_n,
     max_accel_mps2,
     min_accel_mps2,
     rolling_resistance_n,
     tractive_force_n,
 )
-from platoon.params import Road, Vehicle, kmh
+from platoon.model.params import Road, Vehicle, kmh
 
 CAR, ROAD = Vehicle(), Road()
 

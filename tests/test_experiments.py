@@ -1,4 +1,4 @@
-"""The paper's experiments (platoon.experiments): tables computed right, quick profile end to end,
+"""The paper's experiments (studies.*): tables computed right, quick profile end to end,
 results independent of the worker count, no collision, one-line errors."""
 
 from __future__ import annotations
@@ -9,27 +9,15 @@ from pathlib import Path
 
 import pytest
 
-from platoon.corridor_scenario import load_corridor
-from platoon.experiments import (
-    QUICK_SCENARIO,
-    Case,
-    RunResult,
-    Study,
-    Task,
-    configuration_study,
-    fit_line,
-    load_study,
-    main,
-    markdown,
-    merge_studies,
-    percent_change,
-    save_study,
-    seed_changes,
-    table,
-    write_outputs,
-)
-from platoon.multilane import CorridorConfig
-from platoon.report import main as report_main
+from platoon.engine import SimConfig
+from platoon.scenario import load
+from studies.cases import QUICK_SCENARIO, Case, Task
+from studies.cli import main
+from studies.outputs import markdown, write_outputs
+from studies.report import main as report_main
+from studies.runner import configuration_study
+from studies.study import RunResult, Study, load_study, merge_studies, save_study
+from studies.tables import fit_line, percent_change, seed_changes, table
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -107,9 +95,9 @@ def test_fit_line_slope_per_100_percent_and_r2() -> None:
     assert noisy.r2 == pytest.approx(25.0 / 29.0)  # SS_tot 29, SS_res 4
 
 
-def short_base() -> CorridorConfig:
+def short_base() -> SimConfig:
     """The quick scenario cut further (demand 60 s, 240 s) for the worker-count check."""
-    base = load_corridor(QUICK_SCENARIO)
+    base = load(QUICK_SCENARIO)
     return replace(base, demand_until_s=60.0, duration_s=240.0)
 
 

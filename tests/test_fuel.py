@@ -6,7 +6,7 @@ import numpy as np
 import printed_forms as printed
 import pytest
 
-from platoon.fuel import (
+from platoon.model.fuel import (
     delay_increment_s,
     engine_power_kw,
     follower_drag_ratio,
@@ -14,7 +14,7 @@ from platoon.fuel import (
     platoon_drag_ratio,
     rear_drag_ratio,
 )
-from platoon.params import Fuel, Road, Vehicle, kmh
+from platoon.model.params import Fuel, Road, Vehicle, kmh
 
 CAR, ROAD, FUEL = Vehicle(), Road(), Fuel()
 

@@ -32,10 +32,21 @@ from platoon.types import (
     PlatoonStatus,
     Role,
     Sensing,
+    VehicleParams,
     WorldEvent,
     WorldSnapshot,
 )
-from platoon_msgs_py import convert, decode, qos, topics
+from platoon_msgs_py import decode
+from platoon_msgs_py.channels import (
+    BEACONS,
+    COMMAND,
+    FORMATION_STEP,
+    SENSING,
+    STATUS,
+    VEHICLE_PARAMS,
+    WORLD_EVENTS,
+    WORLD_STATE,
+)
 
 pytestmark = pytest.mark.ros
 
@@ -130,7 +141,31 @@ def expected() -> dict[str, Any]:
         "event": WorldEvent(
             step=123, stamp_s=12.3, kind=EventKind.COLLISION, vehicle_id=VEHICLE, detail="é → ok"
         ),
+        "params": VehicleParams(
+            vehicle_id=VEHICLE,
+            mass_kg=1495.0,
+            power_kw=151.0,
+            time_gap_s=0.6,
+            gain_per_s=0.5,
+            stamp_s=12.3,
+        ),
     }
+
+
+def plan() -> list[tuple[str, Any, str, str, bool]]:
+    """(key, channel, topic, expected key, raw) of every subscription the test makes; the
+    publisher sends each key's expected value once per topic."""
+    return [
+        ("beacon", BEACONS, BEACONS.topic, "beacon", False),
+        ("sensing", SENSING, SENSING.topic_for(VEHICLE), "sensing", False),
+        ("command", COMMAND, COMMAND.topic_for(VEHICLE), "command", False),
+        ("status", STATUS, STATUS.topic, "status", False),
+        ("world", WORLD_STATE, WORLD_STATE.topic, "world", False),
+        ("empty_world", WORLD_STATE, EMPTY_WORLD_TOPIC, "empty_world", False),
+        ("formation_step", FORMATION_STEP, FORMATION_STEP.topic, "formation_step", False),
+        ("event", WORLD_EVENTS, WORLD_EVENTS.topic, "event", False),
+        ("params", VEHICLE_PARAMS, VEHICLE_PARAMS.topic_for(VEHICLE), "params", False),
+    ]
 
 
 # --- the publisher process -------------------------------------------------------------------
@@ -139,65 +174,14 @@ def expected() -> dict[str, Any]:
 def publisher_main() -> int:
     """Publish every message type until stdin closes (the test ends) or the lifetime is over."""
     import rclpy
-    from platoon_msgs.msg import (
-        FormationStep,
-        PlatoonCommand,
-        PlatoonStatus,
-        Sensing,
-        V2VBeacon,
-        WorldEvent,
-        WorldState,
-    )
 
     exp = expected()
     rclpy.init()
     node = rclpy.create_node("platoon_msgs_test_publisher")
-    plan = [
-        (V2VBeacon, topics.BEACONS_TOPIC, qos.LOCKSTEP_QOS, convert.beacon_to_msg(exp["beacon"])),
-        (
-            Sensing,
-            topics.sensing_topic(VEHICLE),
-            qos.LOCKSTEP_QOS,
-            convert.sensing_to_msg(exp["sensing"]),
-        ),
-        (
-            PlatoonCommand,
-            topics.command_topic(VEHICLE),
-            qos.COMMAND_QOS,
-            convert.command_to_msg(exp["command"]),
-        ),
-        (
-            PlatoonStatus,
-            topics.PLATOON_STATUS_TOPIC,
-            qos.STATUS_QOS,
-            convert.status_to_msg(exp["status"]),
-        ),
-        (
-            WorldState,
-            topics.WORLD_STATE_TOPIC,
-            qos.WORLD_STATE_QOS,
-            convert.world_to_msg(exp["world"]),
-        ),
-        (
-            WorldState,
-            EMPTY_WORLD_TOPIC,
-            qos.WORLD_STATE_QOS,
-            convert.world_to_msg(exp["empty_world"]),
-        ),
-        (
-            FormationStep,
-            topics.FORMATION_STEP_TOPIC,
-            qos.FORMATION_STEP_QOS,
-            convert.formation_step_to_msg(exp["formation_step"]),
-        ),
-        (
-            WorldEvent,
-            topics.WORLD_EVENTS_TOPIC,
-            qos.WORLD_EVENTS_QOS,
-            convert.event_to_msg(exp["event"]),
-        ),
-    ]
-    pubs = [(node.create_publisher(t, name, profile), msg) for t, name, profile, msg in plan]
+    pubs = []
+    for _, channel, topic, key, _ in plan():
+        msg = channel.to_msg(exp[key])
+        pubs.append((node.create_publisher(type(msg), topic, channel.profile()), msg))
     stop = threading.Event()
 
     def watch_stdin() -> None:
@@ -281,21 +265,14 @@ def test_every_message_type_crosses_processes(
     ros_env: dict[str, str], domain_id: int, publisher: Any
 ) -> None:
     import rclpy
-    from platoon_msgs.msg import (
-        FormationStep,
-        PlatoonCommand,
-        PlatoonStatus,
-        Sensing,
-        V2VBeacon,
-        WorldEvent,
-        WorldState,
-    )
+    from platoon_msgs.msg import PlatoonCommand, V2VBeacon, WorldEvent, WorldState
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
 
     exp = expected()
     sent_types = {type(v).__name__ for v in exp.values()}
     assert len(sent_types) == len(decode.MSG_NAMES), sent_types  # one of each message type
+    assert {c.message.name for _, c, *_ in plan()} == set(decode.MSG_NAMES)
     got: dict[str, Any] = {}
 
     def keep(key: str) -> Any:
@@ -305,25 +282,19 @@ def test_every_message_type_crosses_processes(
     rclpy.init(context=ctx, domain_id=domain_id)
     try:
         node = rclpy.create_node("platoon_msgs_test_receiver", context=ctx)
-        subs = [
-            (V2VBeacon, topics.BEACONS_TOPIC, qos.LOCKSTEP_QOS, "beacon", False),
-            (Sensing, topics.sensing_topic(VEHICLE), qos.LOCKSTEP_QOS, "sensing", False),
-            (PlatoonCommand, topics.command_topic(VEHICLE), qos.COMMAND_QOS, "command", False),
-            (PlatoonStatus, topics.PLATOON_STATUS_TOPIC, qos.STATUS_QOS, "status", False),
-            (WorldState, topics.WORLD_STATE_TOPIC, qos.WORLD_STATE_QOS, "world", False),
-            (WorldState, EMPTY_WORLD_TOPIC, qos.WORLD_STATE_QOS, "empty_world", False),
-            (
-                FormationStep,
-                topics.FORMATION_STEP_TOPIC,
-                qos.FORMATION_STEP_QOS,
-                "formation_step",
-                False,
-            ),
-            (WorldEvent, topics.WORLD_EVENTS_TOPIC, qos.WORLD_EVENTS_QOS, "event", False),
+        subs = [(_msg_class(c), t, c.profile(), k, r) for k, c, t, _, r in plan()]
+        subs += [
             # raw CDR as a recorder gets it; best effort accepts reliable publishers too
-            (V2VBeacon, topics.BEACONS_TOPIC, qos.V2V_QOS, "beacon_raw", True),
-            (WorldState, topics.WORLD_STATE_TOPIC, qos.WORLD_STATE_QOS, "world_raw", True),
-            (WorldState, EMPTY_WORLD_TOPIC, qos.WORLD_STATE_QOS, "empty_world_raw", True),
+            (V2VBeacon, BEACONS.topic, BEACONS.profile(lockstep=False), "beacon_raw", True),
+            (WorldState, WORLD_STATE.topic, WORLD_STATE.profile(), "world_raw", True),
+            (WorldState, EMPTY_WORLD_TOPIC, WORLD_STATE.profile(), "empty_world_raw", True),
+            (
+                _msg_class(VEHICLE_PARAMS),
+                VEHICLE_PARAMS.topic_for(VEHICLE),
+                VEHICLE_PARAMS.profile(),
+                "params_raw",
+                True,
+            ),
         ]
         for msg_type, topic, profile, key, raw in subs:
             node.create_subscription(msg_type, topic, keep(key), profile, raw=raw)
@@ -346,14 +317,11 @@ def test_every_message_type_crosses_processes(
     )
 
     # typed: every field, through the converters and directly
-    assert convert.beacon_from_msg(got["beacon"]) == exp["beacon"]
-    assert convert.sensing_from_msg(got["sensing"]) == exp["sensing"]
-    assert convert.command_from_msg(got["command"]) == exp["command"]
-    assert convert.status_from_msg(got["status"]) == exp["status"]
-    _assert_world(convert.world_from_msg(got["world"]), exp["world"])
-    _assert_world(convert.world_from_msg(got["empty_world"]), exp["empty_world"])
-    assert convert.formation_step_from_msg(got["formation_step"]) == exp["formation_step"]
-    assert convert.event_from_msg(got["event"]) == exp["event"]
+    for key, channel, _, want, _ in plan():
+        if channel is WORLD_STATE:
+            _assert_world(channel.from_msg(got[key]), exp[want])
+        else:
+            assert channel.from_msg(got[key]) == exp[want], key
     assert got["event"].detail == "é → ok" and got["event"].kind == WorldEvent.KIND_COLLISION
     b = got["beacon"]
     assert (b.header.frame_id, b.header.stamp.sec, b.header.stamp.nanosec) == (
@@ -373,10 +341,21 @@ def test_every_message_type_crosses_processes(
 
     # raw: the bytes on the wire decode with rosbags, strictly (no junk, even when empty)
     raw_beacon = decode.deserialize(got["beacon_raw"], "platoon_msgs/msg/V2VBeacon")
-    assert convert.beacon_from_msg(raw_beacon) == exp["beacon"]
+    assert BEACONS.from_msg(raw_beacon) == exp["beacon"]
+    assert BEACONS.decode(got["beacon_raw"]) == exp["beacon"]
+    assert VEHICLE_PARAMS.decode(got["params_raw"]) == exp["params"]
     for key in ("world", "empty_world"):
         raw_world = decode.deserialize(got[f"{key}_raw"], "platoon_msgs/msg/WorldState")
-        _assert_world(convert.world_from_msg(raw_world), exp[key])
+        _assert_world(WORLD_STATE.from_msg(raw_world), exp[key])
+    # the bytes on the wire are the ROS-free encoding's, up to padding
+    assert decode.serialize(raw_beacon, BEACONS.type_name) == BEACONS.encode(exp["beacon"])
+
+
+def _msg_class(channel: Any) -> Any:
+    """The generated rclpy class of a channel's message."""
+    import platoon_msgs.msg
+
+    return getattr(platoon_msgs.msg, channel.message.name)
 
 
 def _assert_world(a: WorldSnapshot, b: WorldSnapshot) -> None:

@@ -10,26 +10,23 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from platoon.control import safe_speed_mps
-from platoon.corridor import Corridor, OdFlow, OffRamp, OnRamp
-from platoon.corridor_scenario import load_corridor, parse_corridor
-from platoon.lanechange import (
+from platoon.behaviour.guard import can_brake_fully, gap_is_safe, safe_speed_mps
+from platoon.behaviour.lanechange.base import (
     LaneChange,
-    can_brake_fully,
-    gap_is_safe,
     mobil_incentive_mps2,
     resolve_conflicts,
     wants_change,
 )
-from platoon.multilane import (
+from platoon.engine import (
     PAPER_CONFIGURATIONS,
-    CorridorConfig,
-    CorridorResult,
-    CorridorSimulation,
     LanePolicy,
     PlatoonPolicy,
+    Result,
+    SimConfig,
+    Simulation,
 )
-from platoon.scenario import ScenarioError
+from platoon.road.corridor import Corridor, OdFlow, OffRamp, OnRamp
+from platoon.scenario import ScenarioError, load, parse
 from platoon.types import Role, VehicleClass
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,8 +42,8 @@ def small_corridor(lanes: int = 3, links: int = 5) -> Corridor:
     )
 
 
-def run(config: CorridorConfig) -> tuple[CorridorSimulation, CorridorResult]:
-    sim = CorridorSimulation(config)
+def run(config: SimConfig) -> tuple[Simulation, Result]:
+    sim = Simulation(config)
     return sim, sim.run()
 
 
@@ -77,7 +74,7 @@ def test_random_corridor_traffic_never_collides(
         OdFlow("on1", "end", ramp_vph * 0.7),
         OdFlow("on1", "off2", ramp_vph * 0.3),
     )
-    config_ = CorridorConfig(
+    config_ = SimConfig(
         corridor=small_corridor(lanes),
         od=od,
         cav_share=cav_share,
@@ -133,7 +130,7 @@ def test_one_vehicle_per_gap_mandatory_first_then_incentive_then_id() -> None:
 # ---- ramps ------------------------------------------------------------------------------------
 def test_on_ramp_vehicles_merge_before_the_ramp_ends() -> None:
     corridor = small_corridor(lanes=2)
-    config = CorridorConfig(
+    config = SimConfig(
         corridor=corridor,
         od=(OdFlow("start", "end", 2400.0), OdFlow("on1", "end", 700.0)),
         duration_s=200.0,
@@ -153,11 +150,11 @@ def test_on_ramp_vehicles_merge_before_the_ramp_ends() -> None:
 
 def test_a_ramp_vehicle_waits_at_the_end_for_a_gap() -> None:
     corridor = Corridor((500.0,) * 3, lanes=1, on_ramps=(OnRamp("on1", 1, 100.0),))
-    sim = CorridorSimulation(CorridorConfig(corridor=corridor, od=(), duration_s=60.0))
+    sim = Simulation(SimConfig(corridor=corridor, od=(), duration_s=60.0))
     # A dense, slow column in lane 0 alongside, and one ramp vehicle that cannot get in at first.
     x = 560.0 - 12.0 * np.arange(40)
-    sim.add_vehicles(0, x, 3.0, VehicleClass.HUMAN)
-    sim.add_vehicles(-1, 560.0, 10.0, VehicleClass.HUMAN)
+    sim.add_vehicles(x, 3.0, VehicleClass.HUMAN, lane=0)
+    sim.add_vehicles(560.0, 10.0, VehicleClass.HUMAN, lane=-1)
     lanes_seen, x_max = [], 0.0
     for _ in range(600):
         sim.step()
@@ -171,9 +168,9 @@ def test_a_ramp_vehicle_waits_at_the_end_for_a_gap() -> None:
     assert sim.collisions == 0
 
 
-def saturated_merge(yield_lookback: int) -> CorridorConfig:
+def saturated_merge(yield_lookback: int) -> SimConfig:
     """Two lanes near capacity and a heavy on-ramp: the merge is oversaturated."""
-    return CorridorConfig(
+    return SimConfig(
         corridor=Corridor((400.0,) * 4, lanes=2, on_ramps=(OnRamp("on1", 1, 200.0),)),
         od=(OdFlow("start", "end", 3600.0), OdFlow("on1", "end", 1500.0)),
         duration_s=180.0,
@@ -187,7 +184,7 @@ def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> Non
     ramp's own queue (the vertical one) stays short and the main lane queues instead; no yield
     ever breaks the guard's invariant."""
     cfg = saturated_merge(3)
-    sim = CorridorSimulation(cfg)
+    sim = Simulation(cfg)
     steps = round(cfg.duration_s / cfg.model.step_s)
     m = sim.model
     b, sj = -sim.planner.min_accel_mps2, m.road.jam_spacing_m
@@ -237,7 +234,7 @@ def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> Non
 def test_moderate_demand_every_exit_is_taken() -> None:
     corridor = Corridor((500.0,) * 6, lanes=4, off_ramps=(OffRamp("off2", 2), OffRamp("off4", 4)))
     for name in ("none", "E"):
-        config = CorridorConfig(
+        config = SimConfig(
             corridor=corridor,
             od=(
                 OdFlow("start", "end", 2400.0),
@@ -258,9 +255,9 @@ def test_moderate_demand_every_exit_is_taken() -> None:
 
 
 # ---- platoons and lane policy -----------------------------------------------------------------
-def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> CorridorResult:
+def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> Result:
     corridor = Corridor((400.0,) * 5, lanes=3)
-    config = CorridorConfig(
+    config = SimConfig(
         corridor=corridor,
         od=(OdFlow("start", "end", 4200.0),),
         cav_share=0.8,
@@ -311,7 +308,7 @@ def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
     policy = PlatoonPolicy(LanePolicy.ALL, 6, True)
     off = platoon_runs(policy)
     corridor = Corridor((400.0,) * 5, lanes=3)
-    base = CorridorConfig(
+    base = SimConfig(
         corridor=corridor, od=(OdFlow("start", "end", 4200.0),), cav_share=0.8,
         duration_s=180.0, policy=policy, record_trajectories=True, seed=3,
     )  # fmt: skip
@@ -329,7 +326,7 @@ def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
 
 
 def test_a_run_ends_once_the_demand_is_over_and_everyone_has_left() -> None:
-    config = CorridorConfig(
+    config = SimConfig(
         corridor=small_corridor(),
         od=(OdFlow("start", "end", 1800.0),),
         demand_until_s=30.0,
@@ -345,7 +342,7 @@ def test_a_run_ends_once_the_demand_is_over_and_everyone_has_left() -> None:
 
 # ---- determinism and books --------------------------------------------------------------------
 def test_same_seed_same_run_and_other_seed_other_run() -> None:
-    config = CorridorConfig(
+    config = SimConfig(
         corridor=small_corridor(),
         od=(OdFlow("start", "end", 3000.0), OdFlow("on1", "off2", 400.0)),
         duration_s=80.0,
@@ -355,12 +352,12 @@ def test_same_seed_same_run_and_other_seed_other_run() -> None:
     assert a.trajectories.size > 1000
     assert a.trajectories.tobytes() == b.trajectories.tobytes()
     assert a.trips.tobytes() == b.trips.tobytes()
-    c = run(CorridorConfig(**{**config.__dict__, "seed": 2}))[1]
+    c = run(SimConfig(**{**config.__dict__, "seed": 2}))[1]
     assert c.trajectories.tobytes() != a.trajectories.tobytes()
 
 
 def test_every_arrival_is_accounted_for_and_delay_is_eq_18() -> None:
-    config = CorridorConfig(
+    config = SimConfig(
         corridor=small_corridor(),
         od=(
             OdFlow("start", "end", 4500.0),
@@ -383,11 +380,11 @@ def test_every_arrival_is_accounted_for_and_delay_is_eq_18() -> None:
 
 # ---- scenario files ---------------------------------------------------------------------------
 def test_the_example_scenario_loads_and_runs_clean() -> None:
-    config = load_corridor(ROOT / "scenarios" / "corridor_small.yaml")
+    config = load(ROOT / "scenarios" / "corridor_small.yaml")
     assert config.policy == PAPER_CONFIGURATIONS["E"]
     assert config.corridor.lanes == 3 and config.corridor.length_m == 3000.0
     assert [r.name for r in config.corridor.on_ramps] == ["on1"]
-    short = CorridorConfig(**{**config.__dict__, "duration_s": 60.0})
+    short = SimConfig(**{**config.__dict__, "duration_s": 60.0})
     assert run(short)[1].collisions == 0
 
 
@@ -417,7 +414,7 @@ def test_bad_corridor_scenarios_name_the_field(patch: dict[str, object], field: 
         merge = isinstance(base, dict) and isinstance(value, dict)
         raw[key] = {**base, **value} if merge else value  # type: ignore[dict-item]
     with pytest.raises(ScenarioError) as err:
-        parse_corridor(raw)
+        parse(raw)
     assert err.value.field == field
     assert "\n" not in str(err.value)
 
@@ -427,5 +424,5 @@ def test_max_size_unlimited_and_explicit_policy() -> None:
         "demand": {"od": [{"from": "start", "to": "end", "flow_vph": 100}]},
         "platooning": {"lanes": "leftmost_1", "max_size": "unlimited", "per_link": False},
     }
-    config = parse_corridor(raw)
+    config = parse(raw)
     assert config.policy == PlatoonPolicy(LanePolicy.LEFTMOST_1, None, False)

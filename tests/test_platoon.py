@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from platoon.control import MotionPlanner, integrate
-from platoon.params import Model, Road, Vehicle, kmh
-from platoon.sim import Demand, Incident, SimConfig, Simulation
+from platoon.behaviour.planner import MotionPlanner, integrate
+from platoon.engine import Demand, Incident, SimConfig, Simulation, single_lane
+from platoon.model.params import Model, Road, Vehicle, kmh
 from platoon.types import Role, VehicleClass
 
 ROAD = Road()
@@ -23,7 +23,7 @@ def platoon_at_equilibrium(n: int, speed_mps: float, config: SimConfig) -> Simul
 
 def test_leader_braking_at_its_limit_from_100_kmh_is_survived() -> None:
     """The leader brakes to a stop as hard as it can (a_min) and stays stopped; nobody collides."""
-    config = SimConfig(
+    config = single_lane(
         road_length_m=1e5,
         duration_s=40.0,
         demand=Demand(flow_vph=0.0),

@@ -2,7 +2,8 @@
 
 The test process publishes (rclpy, a private context, the recorder's private domain, loopback
 only) a few hundred messages of every platoon_msgs type and /clock on the system's topic names,
-with the system's QoS; ``/vehicle_3/sensing`` only appears after the recorder has started. The
+with the system's QoS; ``/vehicle_3/sensing`` only appears after the recorder has started, and
+the latched ``/vehicle_7/params`` is published once, before the recorder can know the topic. The
 recording is then read back with mcap + mcap_ros2 and with rosbags' AnyReader, message by
 message against what was sent.
 """
@@ -21,8 +22,20 @@ import yaml
 from mcap.records import Channel, Message
 from ros_helpers import assert_same, new_domain_id, process, python, require_ros, ros_env
 
-from nodes.runfile import RunReader, iter_unfinished, repair
 from platoon_msgs_py import qos, topics
+from platoon_msgs_py.channels import (
+    BEACONS,
+    CLOCK,
+    COMMAND,
+    FORMATION_STEP,
+    SENSING,
+    STATUS,
+    VEHICLE_PARAMS,
+    WORLD_EVENTS,
+    WORLD_STATE,
+    of_topic,
+)
+from tools.runfile import RunReader, iter_unfinished, repair
 
 pytestmark = pytest.mark.ros
 
@@ -30,6 +43,7 @@ READY = "recorder: ready"
 ROUNDS = 300
 LATE_FROM = 100  # /vehicle_3/sensing is created at this round
 MATCH_TIMEOUT_S = 10.0
+PARAMS_TOPIC = VEHICLE_PARAMS.topic_for(7)
 
 
 @pytest.fixture
@@ -93,6 +107,7 @@ class Traffic:
             PlatoonStatus,
             Sensing,
             V2VBeacon,
+            VehicleParams,
             WorldEvent,
             WorldState,
         )
@@ -102,24 +117,28 @@ class Traffic:
         self.node = node
         self.Time, self.Header = Time, Header
         self.types = {
-            topics.CLOCK_TOPIC: (Clock, qos.CLOCK_QOS),
-            topics.BEACONS_TOPIC: (V2VBeacon, qos.LOCKSTEP_QOS),
-            topics.sensing_topic(7): (Sensing, qos.LOCKSTEP_QOS),
-            topics.command_topic(7): (PlatoonCommand, qos.COMMAND_QOS),
-            topics.PLATOON_STATUS_TOPIC: (PlatoonStatus, qos.STATUS_QOS),
-            topics.WORLD_STATE_TOPIC: (WorldState, qos.WORLD_STATE_QOS),
-            topics.FORMATION_STEP_TOPIC: (FormationStep, qos.FORMATION_STEP_QOS),
-            topics.WORLD_EVENTS_TOPIC: (WorldEvent, qos.WORLD_EVENTS_QOS),
+            CLOCK.topic: (Clock, CLOCK.profile()),
+            BEACONS.topic: (V2VBeacon, BEACONS.profile()),
+            SENSING.topic_for(7): (Sensing, SENSING.profile()),
+            COMMAND.topic_for(7): (PlatoonCommand, COMMAND.profile()),
+            STATUS.topic: (PlatoonStatus, STATUS.profile()),
+            WORLD_STATE.topic: (WorldState, WORLD_STATE.profile()),
+            FORMATION_STEP.topic: (FormationStep, FORMATION_STEP.profile()),
+            WORLD_EVENTS.topic: (WorldEvent, WORLD_EVENTS.profile()),
+            PARAMS_TOPIC: (VehicleParams, VEHICLE_PARAMS.profile()),
         }
         self.pubs = {t: node.create_publisher(c, t, p) for t, (c, p) in self.types.items()}
         self.sent: dict[str, list[Any]] = defaultdict(list)
+        # Latched (depth 1): published once, before the recorder can have found the topic (it
+        # looks for per-vehicle topics every 0.5 s), so only transient local gets it recorded.
+        self.publish(PARAMS_TOPIC, 0)
 
     def add_late_topic(self) -> Any:
         from platoon_msgs.msg import Sensing
 
-        topic = topics.sensing_topic(3)
-        self.types[topic] = (Sensing, qos.LOCKSTEP_QOS)
-        self.pubs[topic] = self.node.create_publisher(Sensing, topic, qos.LOCKSTEP_QOS)
+        topic = SENSING.topic_for(3)
+        self.types[topic] = (Sensing, SENSING.profile())
+        self.pubs[topic] = self.node.create_publisher(Sensing, topic, SENSING.profile())
         return self.pubs[topic]
 
     def header(self, i: int) -> Any:
@@ -130,9 +149,9 @@ class Traffic:
         cls, _ = self.types[topic]
         h = self.header(i)
         n = i % 4  # 0 .. 3 vehicles: empty sequences too
-        if topic == topics.CLOCK_TOPIC:
+        if topic == CLOCK.topic:
             return cls(clock=h.stamp)
-        if topic == topics.BEACONS_TOPIC:
+        if topic == BEACONS.topic:
             return cls(
                 header=h,
                 vehicle_id=7,
@@ -178,7 +197,7 @@ class Traffic:
                 seq=i + 1,
                 platoon_index=i % 3,
             )
-        if topic == topics.PLATOON_STATUS_TOPIC:
+        if topic == STATUS.topic:
             return cls(
                 header=h,
                 platoon_id=2,
@@ -188,7 +207,7 @@ class Traffic:
                 speed_mps=25.0 + i / 8,
                 max_size=22,
             )
-        if topic == topics.WORLD_STATE_TOPIC:
+        if topic == WORLD_STATE.topic:
             return cls(
                 header=h,
                 step=i,
@@ -204,18 +223,37 @@ class Traffic:
                 role=[k % 4 for k in range(n)],
                 fuel_rate_lps=[0.002 + k / 1000 for k in range(n)],
             )
-        if topic == topics.FORMATION_STEP_TOPIC:
+        if topic == FORMATION_STEP.topic:
             return cls(header=h, step=i, vehicle_ids=list(range(n)), command_seqs=[i] * n)
-        if topic == topics.WORLD_EVENTS_TOPIC:
+        if topic == WORLD_EVENTS.topic:
             return cls(header=h, step=i, kind=1 + i % 4, vehicle_id=i % 9, detail=f"é → {i}")
+        if topic == PARAMS_TOPIC:
+            return cls(
+                header=h,
+                vehicle_id=7,
+                mass_kg=1495.0 + i,
+                power_kw=151.0,
+                time_gap_s=0.6,
+                gain_per_s=0.5,
+            )
         raise AssertionError(topic)
+
+    def publish(self, topic: str, i: int) -> None:
+        msg = self.message(topic, i)
+        self.pubs[topic].publish(msg)
+        self.sent[topic].append(msg)
 
     def publish_round(self, i: int) -> None:
         # /clock first, as the world node does; every other topic then carries the same step
-        for topic, pub in self.pubs.items():
-            msg = self.message(topic, i)
-            pub.publish(msg)
-            self.sent[topic].append(msg)
+        for topic in self.pubs:
+            if topic != PARAMS_TOPIC:
+                self.publish(topic, i)
+
+
+def _type_of(topic: str) -> str:
+    known = of_topic(topic)
+    assert known is not None
+    return known.type_name
 
 
 def test_recorder_records_everything_and_stops_cleanly(
@@ -268,10 +306,11 @@ def test_recorder_records_everything_and_stops_cleanly(
         for schema, channel, message, decoded in reader.iter_decoded_messages(
             log_time_order=False
         ):
-            assert schema is not None and schema.name == topics.topic_type(channel.topic)
+            known = of_topic(channel.topic)
+            assert schema is not None and known is not None and schema.name == known.type_name
             got[channel.topic].append(decoded)
             log_times.append(message.log_time)
-            if channel.topic == topics.CLOCK_TOPIC:
+            if channel.topic == CLOCK.topic:
                 stamp = decoded.clock
                 assert message.log_time == stamp.sec * 1_000_000_000 + stamp.nanosec
             assert message.publish_time == message.log_time
@@ -310,12 +349,17 @@ def test_recorder_records_everything_and_stops_cleanly(
         t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
         for t in meta["topics_with_message_count"]
     }
-    assert qos_of[topics.PLATOON_STATUS_TOPIC]["durability"] == "transient_local"
+    assert qos_of[STATUS.topic]["durability"] == "transient_local"
+    assert qos_of[PARAMS_TOPIC]["durability"] == "transient_local"
+    assert qos_of[PARAMS_TOPIC]["depth"] == 1
     assert {q["reliability"] for q in qos_of.values()} == {"reliable"}
-    assert qos_of[topics.BEACONS_TOPIC]["depth"] == qos.LOCKSTEP_DEPTH
+    assert qos_of[BEACONS.topic]["depth"] == qos.LOCKSTEP_DEPTH
+    for topic, item in qos_of.items():  # as the channel table has it
+        known = of_topic(topic)
+        assert known is not None and item == qos.offered_qos_dict(known.qos), topic
 
 
-def test_sigkill_loses_at_most_the_last_second_and_repair_mends_it(
+def test_sigkill_in_lockstep_loses_at_most_the_step_in_flight_and_repair_mends_it(
     domain: tuple[int, dict[str, str]], ros_node: Any, tmp_path: Path
 ) -> None:
     from mcap.reader import make_reader
@@ -327,59 +371,58 @@ def test_sigkill_loses_at_most_the_last_second_and_repair_mends_it(
     _, env = domain
     run_dir = tmp_path / "run"
     mcap_path = run_dir / "run.mcap"
-    with process(
-        python("nodes.recorder", "--out", str(run_dir)), env, tmp_path / "rec.log"
-    ) as rec:
+    # The wall-clock flush is off (an hour): only the per-step flush can save anything.
+    recorder = python("nodes.recorder", "--out", str(run_dir), "--flush-s", "3600")
+    last = 150  # the step in flight when the recorder is killed
+    with process(recorder, env, tmp_path / "rec.log") as rec:
         rec.wait_line(READY, 20.0)
         traffic = Traffic(ros_node)
-        clock, world = traffic.pubs[topics.CLOCK_TOPIC], traffic.pubs[topics.WORLD_STATE_TOPIC]
-        _wait_matched([clock, world])
-        sent_at: list[float] = []
-        started = time.monotonic()
-        i = 0
-        while time.monotonic() - started < 3.5:
-            clock.publish(traffic.message(topics.CLOCK_TOPIC, i))
-            world.publish(traffic.message(topics.WORLD_STATE_TOPIC, i))
-            sent_at.append(time.monotonic())
-            i += 1
-            time.sleep(0.005)
-        killed_at = time.monotonic()
+        pubs = [traffic.pubs[t] for t in (CLOCK.topic, WORLD_STATE.topic, BEACONS.topic)]
+        _wait_matched(pubs)
+        # As a lockstep world paces it: a step's clock and state, then its nodes' answers (a
+        # beacon), the next step once they are in; after step last - 1, the world waits for
+        # the answers (0.3 s), starts step `last`, and the recorder is killed.
+        for i in range(last):
+            for topic in (CLOCK.topic, WORLD_STATE.topic, BEACONS.topic):
+                traffic.publish(topic, i)
+            time.sleep(0.01)
+        time.sleep(0.3)
+        traffic.publish(CLOCK.topic, last)
+        traffic.publish(WORLD_STATE.topic, last)
         assert rec.stop(signal.SIGKILL) == -signal.SIGKILL
 
     # No footer: a streaming reader (mcap's own) reads up to where the file breaks off.
-    steps: list[int] = []
+    steps: dict[str, list[int]] = defaultdict(list)
     channels: dict[int, Channel] = {}
     try:
         with mcap_path.open("rb") as f:
             for record in StreamReader(f).records:
                 if isinstance(record, Channel):
                     channels[record.id] = record
-                elif (
-                    isinstance(record, Message)
-                    and channels[record.channel_id].topic == topics.WORLD_STATE_TOPIC
-                ):
-                    msg: Any = decode.deserialize(record.data, "platoon_msgs/msg/WorldState")
-                    steps.append(int(msg.step))
+                elif isinstance(record, Message):
+                    topic = channels[record.channel_id].topic
+                    if topic in (WORLD_STATE.topic, BEACONS.topic):
+                        msg: Any = decode.deserialize(record.data, _type_of(topic))
+                        steps[topic].append(int(msg.step))
     except Exception:  # the cut: EndOfFile, a short chunk, ...
         pass
-    old_enough = sum(1 for t in sent_at if t < killed_at - 1.5)
-    assert old_enough > 100
-    assert steps[:old_enough] == list(range(old_enough)), (len(steps), old_enough, i)
+    # Every state before the one in flight, and every answer before the last step's.
+    assert steps[WORLD_STATE.topic][:last] == list(range(last)), steps[WORLD_STATE.topic][-3:]
+    assert steps[BEACONS.topic][: last - 1] == list(range(last - 1)), steps[BEACONS.topic][-3:]
     assert not RunReader(run_dir).finished  # no footer, no summary
     assert not (run_dir / "metadata.yaml").exists()
 
     streamed = sum(_streamed_counts(mcap_path).values())
     kept = repair(run_dir)
-    assert kept == streamed >= 2 * old_enough
+    assert kept == streamed >= 3 * last - 1
     with AnyReader([run_dir]) as bag:
         assert bag.message_count == kept
         decoded: list[Any] = [
             bag.deserialize(raw, conn.msgtype)
             for conn, _, raw in bag.messages()
-            if conn.topic == topics.WORLD_STATE_TOPIC
+            if conn.topic == WORLD_STATE.topic
         ]
-    got = [int(m.step) for m in decoded]
-    assert got == steps
+    assert [int(m.step) for m in decoded] == steps[WORLD_STATE.topic]
     with mcap_path.open("rb") as f:
         summary = make_reader(f).get_summary()
         assert summary is not None and summary.statistics is not None
@@ -388,14 +431,12 @@ def test_sigkill_loses_at_most_the_last_second_and_repair_mends_it(
 
 
 def test_repair_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from nodes.runfile import RunWriter, main
+    from tools.runfile import RunWriter, main
 
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     writer = RunWriter(run_dir / "run.mcap")
-    cid = writer.add_channel(
-        topics.CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", offered_qos_yaml="[]", type_hash=""
-    )
+    cid = writer.add_channel(CLOCK.topic, CLOCK.type_name, offered_qos_yaml="[]", type_hash="")
     for k in range(10):
         writer.write(cid, k, bytes(12))
     writer.flush()  # a chunk on disk, then the "recorder" dies: no footer, no metadata.yaml

@@ -1,6 +1,6 @@
 """Replay (a process, to a subscriber in this process) and render (Rerun), on recordings made here.
 
-The recordings are written with :class:`nodes.runfile.RunWriter` from rosbags-serialized
+The recordings are written with :class:`tools.runfile.RunWriter` from rosbags-serialized
 messages (exact CDR), with the system's QoS in the channel metadata.
 """
 
@@ -20,8 +20,9 @@ import numpy as np
 import pytest
 from ros_helpers import ROOT, new_domain_id, process, python, require_ros, ros_env
 
-from nodes.runfile import RunWriter
-from platoon_msgs_py import decode, topics
+from platoon_msgs_py import decode
+from platoon_msgs_py.channels import BEACONS, CLOCK, STATUS, WORLD_EVENTS, WORLD_STATE, of_topic
+from tools.runfile import RunWriter
 
 STEP_NS = 50_000_000
 STEPS = 40  # 1.95 s of log time
@@ -83,11 +84,11 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
     run_dir.mkdir(parents=True)
     written: dict[str, list[tuple[int, bytes]]] = defaultdict(list)
     plan = {
-        topics.CLOCK_TOPIC: "rosgraph_msgs/msg/Clock",
-        topics.WORLD_STATE_TOPIC: "platoon_msgs/msg/WorldState",
-        topics.BEACONS_TOPIC: "platoon_msgs/msg/V2VBeacon",
-        topics.PLATOON_STATUS_TOPIC: "platoon_msgs/msg/PlatoonStatus",
-        topics.WORLD_EVENTS_TOPIC: "platoon_msgs/msg/WorldEvent",
+        CLOCK.topic: "rosgraph_msgs/msg/Clock",
+        WORLD_STATE.topic: "platoon_msgs/msg/WorldState",
+        BEACONS.topic: "platoon_msgs/msg/V2VBeacon",
+        STATUS.topic: "platoon_msgs/msg/PlatoonStatus",
+        WORLD_EVENTS.topic: "platoon_msgs/msg/WorldEvent",
     }
     with RunWriter(run_dir / "run.mcap") as w:
         ids = {t: w.add_channel(t, m, offered_qos_yaml=_qos_yaml(t)) for t, m in plan.items()}
@@ -99,11 +100,11 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
         for step in range(STEPS):
             ns = step * STEP_NS
             put(
-                topics.CLOCK_TOPIC,
+                CLOCK.topic,
                 ns,
-                decode.serialize(clock_t(clock=_ns(ns)), plan[topics.CLOCK_TOPIC]),
+                decode.serialize(clock_t(clock=_ns(ns)), plan[CLOCK.topic]),
             )
-            put(topics.WORLD_STATE_TOPIC, ns, _world(step, ns, _vehicles(1 + step % 5, step)))
+            put(WORLD_STATE.topic, ns, _world(step, ns, _vehicles(1 + step % 5, step)))
             for v in range(3):
                 beacon = beacon_t(
                     header=_header(ns),
@@ -119,7 +120,7 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
                     seq=step + 1,
                     step=step,
                 )
-                put(topics.BEACONS_TOPIC, ns, decode.serialize(beacon, plan[topics.BEACONS_TOPIC]))
+                put(BEACONS.topic, ns, decode.serialize(beacon, plan[BEACONS.topic]))
             if step % 10 == 5:
                 status = status_t(
                     header=_header(ns),
@@ -131,12 +132,12 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
                     max_size=22,
                 )
                 put(
-                    topics.PLATOON_STATUS_TOPIC,
+                    STATUS.topic,
                     ns,
-                    decode.serialize(status, plan[topics.PLATOON_STATUS_TOPIC]),
+                    decode.serialize(status, plan[STATUS.topic]),
                 )
             if step == 20:
-                put(topics.WORLD_EVENTS_TOPIC, ns, _event(step, ns, 1, 3, "took over"))
+                put(WORLD_EVENTS.topic, ns, _event(step, ns, 1, 3, "took over"))
     return dict(written)
 
 
@@ -170,7 +171,7 @@ def subscriber() -> Iterator[Any]:
                     received[topic].append((time.monotonic(), data))
 
                 node.create_subscription(
-                    _message_class(msgtype), topic, cb, qos.lockstep_qos(10000), raw=True
+                    _message_class(msgtype), topic, cb, qos.Qos(10000).profile(), raw=True
                 )
 
         try:
@@ -205,8 +206,8 @@ def _replay(
 
 
 def _types(written: dict[str, Any]) -> dict[str, str]:
-    types = {t: topics.topic_type(t) for t in written}
-    return {t: m for t, m in types.items() if m is not None}
+    channels = {t: of_topic(t) for t in written}
+    return {t: c.type_name for t, c in channels.items() if c is not None}
 
 
 def _as_sent(received: list[tuple[float, bytes]], sent: list[tuple[int, bytes]]) -> list[bytes]:
@@ -238,8 +239,8 @@ def test_replay_as_fast_as_possible_delivers_every_message_in_order(
     assert {t: len(m) for t, m in received.items()} == want
     for topic, messages in written.items():
         assert _as_sent(received[topic], messages) == [d for _, d in messages], topic
-    clocks = [_clock_ns(d) for _, d in received[topics.CLOCK_TOPIC]]  # the recorded /clock
-    assert clocks == [ns for ns, _ in written[topics.CLOCK_TOPIC]]
+    clocks = [_clock_ns(d) for _, d in received[CLOCK.topic]]  # the recorded /clock
+    assert clocks == [ns for ns, _ in written[CLOCK.topic]]
 
 
 @pytest.mark.ros
@@ -249,11 +250,11 @@ def test_replay_at_rate_two_takes_half_the_time_with_its_own_clock(
     env, subscribe, received, executor = subscriber
     run_dir = tmp_path / "run"
     written = make_replay_run(run_dir)
-    replayed = {t: m for t, m in written.items() if t != topics.CLOCK_TOPIC}
+    replayed = {t: m for t, m in written.items() if t != CLOCK.topic}
     subscribe(_types(written))
     want = {t: len(m) for t, m in replayed.items()}
     log_times = sorted({ns for m in replayed.values() for ns, _ in m})
-    want[topics.CLOCK_TOPIC] = len(log_times)
+    want[CLOCK.topic] = len(log_times)
     _replay(
         env,
         executor,
@@ -264,16 +265,41 @@ def test_replay_at_rate_two_takes_half_the_time_with_its_own_clock(
         "--rate",
         "2",
         "--exclude",
-        topics.CLOCK_TOPIC,
+        CLOCK.topic,
     )
     for topic, messages in replayed.items():
         assert _as_sent(received[topic], messages) == [d for _, d in messages], topic
-    clocks = [_clock_ns(d) for _, d in received[topics.CLOCK_TOPIC]]
+    clocks = [_clock_ns(d) for _, d in received[CLOCK.topic]]
     assert clocks == log_times  # one /clock per new log time, advancing
     arrivals = sorted(t for topic in replayed for t, _ in received[topic])
     span_s = (log_times[-1] - log_times[0]) / 1e9
     took_s = arrivals[-1] - arrivals[0]
     assert 0.3 * span_s <= took_s <= 0.9 * span_s, (took_s, span_s)
+
+
+def test_replay_profile_is_the_offered_one_else_the_channel_table_s() -> None:
+    pytest.importorskip("rclpy")
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    from nodes.replay import replay_profile
+    from platoon_msgs_py import qos
+    from platoon_msgs_py.channels import VEHICLE_PARAMS
+
+    offered = {"offered_qos_profiles": qos.offered_qos_yaml(qos.V2V)}
+    got = replay_profile(BEACONS.topic, offered)
+    assert (got.reliability, got.depth) == (ReliabilityPolicy.BEST_EFFORT, qos.V2V.depth)
+    for topic, channel in ((BEACONS.topic, BEACONS), ("/vehicle_4/params", VEHICLE_PARAMS)):
+        got = replay_profile(topic, {})  # no QoS in the recording: the table's (lockstep)
+        assert got.reliability == ReliabilityPolicy.RELIABLE
+        assert got.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        assert got.depth == channel.qos.depth
+        assert got is not channel.profile()  # a copy: replay may deepen it
+    got = replay_profile("/not/ours", {})
+    assert (got.reliability, got.durability, got.depth) == (
+        ReliabilityPolicy.RELIABLE,
+        DurabilityPolicy.VOLATILE,
+        10,
+    )
 
 
 def test_replay_bad_input_is_one_line_and_exit_2(
@@ -306,14 +332,14 @@ def make_render_run(run_dir: Path, steps: int = 600, vehicles: int = 30) -> None
     run_dir.mkdir(parents=True)
     with RunWriter(run_dir / "run.mcap") as w:
         cw = w.add_channel(
-            topics.WORLD_STATE_TOPIC,
+            WORLD_STATE.topic,
             "platoon_msgs/msg/WorldState",
-            offered_qos_yaml=_qos_yaml(topics.WORLD_STATE_TOPIC),
+            offered_qos_yaml=_qos_yaml(WORLD_STATE.topic),
         )
         ce = w.add_channel(
-            topics.WORLD_EVENTS_TOPIC,
+            WORLD_EVENTS.topic,
             "platoon_msgs/msg/WorldEvent",
-            offered_qos_yaml=_qos_yaml(topics.WORLD_EVENTS_TOPIC),
+            offered_qos_yaml=_qos_yaml(WORLD_EVENTS.topic),
         )
         for step in range(steps):
             ns = step * 100_000_000
@@ -335,7 +361,7 @@ def _rerun(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_render_writes_a_loadable_rrd(tmp_path: Path) -> None:
-    from nodes.render import render
+    from tools.render import render
 
     run_dir = tmp_path / "run"
     make_render_run(run_dir)
@@ -374,7 +400,7 @@ def test_render_writes_a_loadable_rrd(tmp_path: Path) -> None:
 
 
 def test_render_reads_an_unfinished_recording(tmp_path: Path) -> None:
-    from nodes.render import main, read_run
+    from tools.render import main, read_run
 
     run_dir = tmp_path / "run"
     make_render_run(run_dir, steps=3000, vehicles=20)
@@ -390,7 +416,7 @@ def test_render_reads_an_unfinished_recording(tmp_path: Path) -> None:
 
 
 def test_gap_and_spacing_error() -> None:
-    from nodes.render import Frames, ahead, spacing_error
+    from tools.render import Frames, ahead, spacing_error
 
     # one step, lane 0: vehicles at 100 (4.5 m) and 80; lane 1: one vehicle at 90
     def a(*v: float) -> np.ndarray[Any, Any]:
@@ -420,11 +446,14 @@ def test_gap_and_spacing_error() -> None:
 
 
 def test_controller_params_come_from_the_run_scenario(tmp_path: Path) -> None:
-    from nodes.render import controller_params
-    from platoon.params import Controller, Road
+    from platoon.model.params import Controller, Road
+    from tools.render import controller_params
 
-    assert controller_params(tmp_path) == (Road().jam_spacing_m, Controller().time_gap_s, None)
+    assert controller_params(tmp_path) == (None, None)  # render then takes the defaults
+    assert Controller().time_gap_s == 0.6
     text = (ROOT / "scenarios" / "default.yaml").read_text()
     (tmp_path / "scenario.yaml").write_text(text.replace("time_gap_s: 0.6", "time_gap_s: 0.9"))
-    s_j, h_des, length = controller_params(tmp_path)
-    assert h_des == 0.9 and s_j == pytest.approx(Road().jam_spacing_m) and length
+    config, length = controller_params(tmp_path)
+    assert config is not None and length == 2000.0
+    assert config.model.controller.time_gap_s == 0.9
+    assert config.model.road.jam_spacing_m == pytest.approx(Road().jam_spacing_m)

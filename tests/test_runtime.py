@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from runtime_helpers import canonical, messages, platoon, run_dir_of
 
+from platoon.engine import SimConfig, Simulation
 from platoon.metrics import moe
 from platoon.scenario import load
-from platoon.sim import SimConfig, Simulation
 from platoon.types import EventKind
 
 pytestmark = pytest.mark.ros
@@ -28,7 +29,7 @@ def lockstep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def embedded(config: SimConfig) -> Simulation:
-    sim = Simulation(SimConfig(**{**config.__dict__, "record_trajectories": True}))
+    sim = Simulation(replace(config, record_trajectories=True))
     sim.run()
     return sim
 
@@ -46,7 +47,9 @@ def test_lockstep_run_equals_embedded_run(lockstep_run: Path) -> None:
             float(np.max(np.abs(np.asarray(msg.position_m) - rows["position_m"]), initial=0)),
         )
         steps += 1
-    assert steps == round(config.duration_s / config.model.step_s)
+    # every step of the embedded run (which ends once everyone has left), no more, no less
+    assert steps == reference.steps > 400
+    assert reference.on_road_at_end == 0 or steps == config.steps
     assert worst < 1e-6
     summary = json.loads((lockstep_run / "summary.json").read_text())
     assert summary["collisions"] == 0 and summary["takeovers"] == []
@@ -67,7 +70,7 @@ def test_embedded_recording_has_the_same_world_states_byte_for_byte(
     )
     distributed = [raw for _, _, _, raw in messages(lockstep_run, "/world/state")]
     local = [raw for _, _, _, raw in messages(embedded_run, "/world/state")]
-    assert len(local) == 1000
+    assert len(local) > 400
     assert local == distributed
 
 
@@ -119,11 +122,15 @@ def test_killed_cav_is_taken_over_and_the_run_finishes(tmp_path: Path) -> None:
 
     from runtime_helpers import ROOT, ros_env
 
+    from platoon.engine import planned_cav_ids
+
+    target = planned_cav_ids(load(SHORT))[1]  # the second CAV: it enters a few seconds in
+
     run = subprocess.Popen(
         [
             sys.executable,
             "-m",
-            "nodes.cli",
+            "tools.cli",
             "run",
             SHORT,
             "--out",
@@ -147,18 +154,22 @@ def test_killed_cav_is_taken_over_and_the_run_finishes(tmp_path: Path) -> None:
             if partial is None:
                 continue
             events = list(partial.glob("logs/world.log"))
-            if events and (partial / "logs" / "cav_3.log").exists():
+            if events and (partial / "logs" / f"cav_{target}.log").exists():
                 ps = subprocess.run(
-                    ["pgrep", "-f", f"nodes.cli cav --scenario {partial}/scenario.yaml --id 3 "],
+                    [
+                        "pgrep",
+                        "-f",
+                        f"tools.cli cav --scenario {partial}/scenario.yaml --id {target} ",
+                    ],
                     capture_output=True,
                     text=True,
                 )
                 pids = [int(p) for p in ps.stdout.split()]
                 if pids:
-                    time.sleep(4.0)  # let vehicle 3 enter and drive a while
+                    time.sleep(4.0)  # let the vehicle enter and drive a while
                     subprocess.run(["kill", "-9", *map(str, pids)], check=False)
-                    victim = 3
-        assert victim is not None, "vehicle 3's process never showed up"
+                    victim = target
+        assert victim is not None, f"vehicle {target}'s process never showed up"
         out, err = run.communicate(timeout=300)
     finally:
         if run.poll() is None:
@@ -168,9 +179,9 @@ def test_killed_cav_is_taken_over_and_the_run_finishes(tmp_path: Path) -> None:
     run_dir = run_dir_of(out)
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["collisions"] == 0
-    assert summary["takeovers"] == [3]
+    assert summary["takeovers"] == [target]
     events = [(m.kind, m.vehicle_id) for _, _, m, _ in messages(run_dir, "/world/events")]
-    assert (EventKind.TAKEOVER, 3) in events
+    assert (EventKind.TAKEOVER, target) in events
 
 
 def test_hardware_in_the_loop_real_time_with_delayed_v2v_is_safe(tmp_path: Path) -> None:
@@ -213,6 +224,13 @@ def test_no_datagram_leaves_loopback(tmp_path: Path) -> None:
 
     if shutil.which("strace") is None:
         pytest.skip("strace is not installed")
+    import yaml
+
+    doc = yaml.safe_load(Path(ROOT, SHORT).read_text())
+    doc.pop("incidents")  # 15 s of the short run (its slowdown comes later)
+    doc["duration_s"] = 15
+    scenario = tmp_path / "short15.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
     trace = tmp_path / "trace"
     proc = subprocess.run(
         [
@@ -225,11 +243,9 @@ def test_no_datagram_leaves_loopback(tmp_path: Path) -> None:
             str(trace),
             sys.executable,
             "-m",
-            "nodes.cli",
+            "tools.cli",
             "run",
-            SHORT,
-            "--duration-s",
-            "15",
+            str(scenario),
             "--out",
             str(tmp_path / "runs"),
             "--no-render",
@@ -263,7 +279,7 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
     from rclpy.node import Node
     from runtime_helpers import ROOT, ros_env
 
-    from platoon_msgs_py.qos import LOCKSTEP_QOS
+    from platoon_msgs_py.channels import BEACONS
 
     commands = Counter(topic for topic, *_ in messages(lockstep_run, "/vehicle_"))
     vid = max(
@@ -286,7 +302,7 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
         [
             sys.executable,
             "-m",
-            "nodes.cli",
+            "tools.cli",
             "cav",
             "--scenario",
             str(lockstep_run / "scenario.yaml"),
@@ -300,14 +316,14 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
     )
     try:
         node = Node("replay_probe", context=context)
-        node.create_subscription(V2VBeacon, "/v2v/beacons", got.append, LOCKSTEP_QOS, raw=True)
+        node.create_subscription(V2VBeacon, BEACONS.topic, got.append, BEACONS.profile(), raw=True)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         replay = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
-                "nodes.cli",
+                "tools.cli",
                 "replay",
                 str(lockstep_run),
                 "--rate",

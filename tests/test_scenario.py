@@ -9,15 +9,15 @@ from pathlib import Path
 import pytest
 import yaml
 
-from nodes.cli import main
-from platoon.scenario import (
+from platoon.scenario import load
+from platoon.scenario.schema import (
     SPEC_CONTROLLER,
     SPEC_DEMAND,
     SPEC_PLATOONING,
     SPEC_ROAD,
     SPEC_VEHICLE,
-    load,
 )
+from tools.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "scenarios" / "default.yaml"
@@ -134,7 +134,7 @@ def test_command_line_exit_code_and_no_traceback(tmp_path: Path) -> None:
     scenario = tmp_path / "bad.yaml"
     scenario.write_text("demand: {cav_share: 2}\n")
     proc = subprocess.run(
-        [sys.executable, "-m", "nodes.cli", "run", str(scenario), "--out", str(tmp_path / "r")],
+        [sys.executable, "-m", "tools.cli", "run", str(scenario), "--out", str(tmp_path / "r")],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -146,3 +146,97 @@ def test_command_line_exit_code_and_no_traceback(tmp_path: Path) -> None:
     )
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+# ---- one schema for every road ------------------------------------------------------------------
+def test_every_scenario_file_loads_as_one_config_type() -> None:
+    from platoon.engine.config import SimConfig
+
+    for path in sorted((ROOT / "scenarios").glob("*.yaml")):
+        config = load(path)
+        assert isinstance(config, SimConfig), path
+        single = "corridor" not in yaml.safe_load(path.read_text())
+        assert (config.corridor.lanes == 1 and not config.corridor.on_ramps) or not single
+
+
+def test_a_single_lane_file_is_a_corridor_of_one_lane() -> None:
+    from platoon.engine.config import LanePolicy
+
+    config = load(DEFAULT)
+    assert config.corridor.link_lengths_m == (2000.0,) and config.corridor.lanes == 1
+    assert [(f.origin, f.destination, f.flow_vph) for f in config.od] == [("start", "end", 1800)]
+    assert config.policy.lanes is LanePolicy.ALL and not config.policy.per_link
+    assert config.incidents[0].position_m == 1200.0 and config.incidents[0].lane == 0
+
+
+def test_fleet_section() -> None:
+    from platoon.engine.config import Overrides
+    from platoon.scenario import parse
+    from platoon.types import VehicleClass
+
+    doc = with_value(("fleet",), {
+        "human": {"mass_kg": 1800.0, "power_kw": 120.0},
+        "cav": {"time_gap_s": 0.8, "gain_per_s": 0.7},
+        "vehicles": {7: {"time_gap_s": 1.2}, "9": {"mass_kg": 2000}},
+    })  # fmt: skip
+    fleet = parse(doc).fleet
+    assert fleet.by_class[VehicleClass.HUMAN] == Overrides(mass_kg=1800.0, power_kw=120.0)
+    assert fleet.overrides_of(7, VehicleClass.CAV) == Overrides(
+        time_gap_s=1.2, gain_per_s=0.7
+    )
+    assert fleet.overrides_of(9, VehicleClass.HUMAN).mass_kg == 2000.0
+    assert fleet.overrides_of(3, VehicleClass.HUMAN).time_gap_s is None
+
+
+@pytest.mark.parametrize(
+    ("fleet", "field"),
+    [
+        ({"human": {"time_gap_s": 0.8}}, "fleet.human.time_gap_s"),  # a human has no controller
+        ({"cav": {"mass_kg": 50.0}}, "fleet.cav.mass_kg"),
+        ({"cav": {"time_gap_s": 9.0}}, "fleet.cav.time_gap_s"),
+        ({"cav": {"gain_per_s": 0.0}}, "fleet.cav.gain_per_s"),
+        ({"trucks": {}}, "fleet.trucks"),
+        ({"vehicles": {0: {"time_gap_s": 1.0}}}, "fleet.vehicles.0"),
+        ({"vehicles": {"x": {}}}, "fleet.vehicles.x"),
+        ({"vehicles": {7: {"colour": 1}}}, "fleet.vehicles.7.colour"),
+        ({"vehicles": {7: {}, "7": {}}}, "fleet.vehicles.7"),
+        ({"vehicles": [7]}, "fleet.vehicles"),
+    ],
+)
+def test_bad_fleet_names_the_field(fleet: object, field: str) -> None:
+    from platoon.scenario import ScenarioError, parse
+
+    with pytest.raises(ScenarioError) as err:
+        parse(with_value(("fleet",), fleet))
+    assert err.value.field == field, err.value
+
+
+def test_incidents_on_a_corridor_name_their_lane() -> None:
+    from platoon.scenario import ScenarioError, parse
+
+    doc = yaml.safe_load((ROOT / "scenarios" / "corridor_small.yaml").read_text())
+    doc["incidents"] = [{"start_s": 50, "duration_s": 10, "speed_kmh": 0, "position_m": 2900,
+                         "lane": 2}]  # fmt: skip
+    (incident,) = parse(doc).incidents
+    assert (incident.lane, incident.position_m) == (2, 2900.0)
+    for key, value, field in [
+        ("lane", 3, "incidents[0].lane"),  # 3 lanes: 0..2
+        ("position_m", 3001, "incidents[0].position_m"),  # 3 km
+        ("start_s", 400, "incidents[0].start_s"),  # the run lasts 400 s
+    ]:
+        bad = {**doc, "incidents": [{**doc["incidents"][0], key: value}]}
+        with pytest.raises(ScenarioError) as err:
+            parse(bad)
+        assert err.value.field == field
+    single = yaml.safe_load(DEFAULT.read_text())
+    single["incidents"][0]["lane"] = 1
+    with pytest.raises(ScenarioError, match=r"incidents\[0\]\.lane: must be < 1"):
+        parse(single)
+
+
+def test_scenario_errors_are_usage_errors() -> None:
+    from platoon.errors import ScenarioError, UsageError
+
+    err = ScenarioError("demand.cav_share", "must be >= 0 and <= 1, got 2")
+    assert isinstance(err, UsageError) and err.field == "demand.cav_share"
+    assert str(err) == "demand.cav_share: must be >= 0 and <= 1, got 2"

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from platoon.params import Controller, Model, Platooning
-from platoon.sim import Demand, Incident, SimConfig, Simulation
+from platoon.engine import Demand, Incident, Simulation, single_lane
+from platoon.model.params import Controller, Model, Platooning
 from platoon.types import VehicleClass
 
 
@@ -42,7 +42,7 @@ def test_random_mixed_traffic_never_collides(
         controller=Controller(time_gap_s=time_gap_s, gain_per_s=gain_per_s),
         platooning=Platooning(max_size=max_size),
     )
-    config = SimConfig(
+    config = single_lane(
         model=model,
         road_length_m=1500.0,
         duration_s=200.0,
@@ -56,20 +56,20 @@ def test_random_mixed_traffic_never_collides(
 
 
 def test_same_seed_same_run_and_other_seed_other_run() -> None:
-    config = SimConfig(duration_s=200.0, record_trajectories=True)
+    config = single_lane(duration_s=200.0, record_trajectories=True)
     a, b = Simulation(config).run(), Simulation(config).run()
     assert a.trajectories.size > 1000
     assert a.trajectories.tobytes() == b.trajectories.tobytes()
-    c = Simulation(SimConfig(duration_s=200.0, record_trajectories=True, seed=2)).run()
+    c = Simulation(single_lane(duration_s=200.0, record_trajectories=True, seed=2)).run()
     assert c.trajectories.tobytes() != a.trajectories.tobytes()
 
 
 def test_every_arrival_is_accounted_for() -> None:
-    config = SimConfig(duration_s=400.0, road_length_m=2000.0, demand=Demand(flow_vph=2000.0))
+    config = single_lane(duration_s=400.0, road_length_m=2000.0, demand=Demand(flow_vph=2000.0))
     sim = Simulation(config)
     result = sim.run()
-    arrived = sim._next_id - 1 + result.queued_at_end
-    assert result.trips.size + result.on_road_at_end + result.queued_at_end == arrived
+    assert result.arrived == sim.arrivals.time_s.size > 180  # every planned arrival came
+    assert result.trips.size + result.on_road_at_end + result.queued_at_end == result.arrived
     assert np.all(result.trips["travel_time_s"] > 0)
     # 2 km takes at least 2000 m / (1.07 v_f) = 67.3 s (joiners may catch up 7 % above v_f);
     # eq 18's delay is travel time minus the free-flow time 2000 m / v_f = 72 s (to a step or so).
@@ -80,7 +80,7 @@ def test_every_arrival_is_accounted_for() -> None:
 
 
 def test_market_penetration_is_honoured() -> None:
-    config = SimConfig(duration_s=1800.0, road_length_m=500.0, demand=Demand(2400.0, 0.3))
+    config = single_lane(duration_s=1800.0, road_length_m=500.0, demand=Demand(2400.0, 0.3))
     trips = Simulation(config).run().trips
     share = np.mean(trips["vehicle_class"] == VehicleClass.CAV)
     assert abs(share - 0.3) < 0.05
@@ -88,7 +88,7 @@ def test_market_penetration_is_honoured() -> None:
 
 def test_platoons_form_and_respect_the_size_limit() -> None:
     model = Model(platooning=Platooning(max_size=4))
-    config = SimConfig(
+    config = single_lane(
         model=model,
         duration_s=300.0,
         record_trajectories=True,

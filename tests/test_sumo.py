@@ -1,4 +1,4 @@
-"""The optional SUMO side-by-side export (`platoon.sumo_export`); skipped without eclipse-sumo."""
+"""The optional SUMO side-by-side export (`studies.sumo_*`); skipped without eclipse-sumo."""
 
 from __future__ import annotations
 
@@ -10,19 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from platoon.corridor_scenario import load_corridor
-from platoon.multilane import CorridorConfig
-from platoon.sumo_export import (
-    CAV_VCLASS,
-    DEFAULT_EMISSION_CLASS,
-    _import_sumo_tools,
-    export_corridor,
-    find_sumo,
-    parse_tripinfo,
-    run_export,
-    run_sumo,
-)
+from platoon.engine import SimConfig
+from platoon.scenario import load
 from platoon.types import VehicleClass
+from studies.sumo_export import export_corridor
+from studies.sumo_run import parse_tripinfo, run_export, run_sumo
+from studies.sumo_tools import CAV_VCLASS, DEFAULT_EMISSION_CLASS, find_sumo, import_sumo_tools
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "corridor_small.yaml"
@@ -34,8 +27,8 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def _short(penetration: float, until_s: float = 60.0, duration_s: float = 200.0) -> CorridorConfig:
-    config = load_corridor(SCENARIO)
+def _short(penetration: float, until_s: float = 60.0, duration_s: float = 200.0) -> SimConfig:
+    config = load(SCENARIO)
     return replace(
         config, cav_share=penetration, demand_until_s=until_s, duration_s=duration_s, seed=3
     )
@@ -110,7 +103,7 @@ def test_default_emission_class_is_sumos(tmp_path: Path) -> None:
     export = export_corridor(_short(0.0), tmp_path)
     routes = tmp_path / "bare.rou.xml"
     routes.write_text('<routes><vType id="bare"/></routes>', encoding="utf-8")
-    traci, _ = _import_sumo_tools(tools)
+    traci, _ = import_sumo_tools(tools)
     label = f"emission-{tmp_path.name}"
     cmd = [str(tools.sumo), "-n", str(export.net), "-r", str(routes), "--end", "1"]
     traci.start(cmd, label=label)

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WorldState.msg"
   "msg/FormationStep.msg"
   "msg/WorldEvent.msg"
+  "msg/VehicleParams.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

@@ -1,0 +1,446 @@
+"""The embedded engine, one for every road: mixed CAV and human traffic, fixed step, seeded.
+
+A single-lane road is a corridor of one lane without ramps (`config.single_lane`). Vehicles
+enter at their origin (the corridor start, one per lane per step, or an on-ramp's acceleration
+lane) when there is room, change lanes by the scenario's lane-change model (MOBIL), drive by
+the motion planner (the controller for platoon members, the RPA for everyone else), form
+platoons lane by lane on the platooning lanes, and leave at their destination, where travel
+time, delay (eq 18), fuel (VT-CPFM) and class are booked (`booking`).
+
+One step, all decisions from the state at time t (a Jacobi step, exactly as the distributed
+nodes do in lockstep):
+1. arrivals queue at their origin; queue heads enter where there is room;
+2. lane changes take effect at once; lane-0 vehicles may yield to merging ones (the merging
+   model); incidents impose their speeds;
+3. formation on the platooning lanes (a platoon breaks at a link end in per-link mode);
+4. the planner for everyone, `integrate`, fuel and delay;
+5. vehicles past their destination leave; collisions are detected lane by lane.
+
+State is the vehicle table of `platoon.road.traffic` (columns sorted by (lane, position));
+Python loops run only over the vehicles that enter, change lanes, or change platoon roles.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from platoon.behaviour.controller import spacing_error_m
+from platoon.behaviour.formation import FormationState, update_formation
+from platoon.behaviour.guard import FAR_SPACING_M
+from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
+from platoon.behaviour.lanechange.base import LaneContext
+from platoon.behaviour.planner import FleetPlanner, integrate
+from platoon.engine.booking import BookingMixin, ReportedState, Result, TripRow, apply_reported
+from platoon.engine.config import UNLIMITED, Overrides, SimConfig
+from platoon.engine.entry import EntryMixin
+from platoon.model.fuel import (
+    delay_increment_s,
+)
+from platoon.model.params import Model
+from platoon.road.demand import Arrivals, draw_arrivals
+from platoon.road.traffic import Columns, Neighbours, neighbours
+from platoon.types import Role, VehicleClass, controlled_mask
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+
+
+def planned_cav_ids(config: SimConfig) -> list[int]:
+    """Ids of the CAVs the run's demand will bring (ids are 1, 2, ... in arrival order)."""
+    arrivals = draw_arrivals(
+        config.corridor,
+        config.od,
+        config.cav_share,
+        min(config.duration_s, config.demand_until_s),
+        config.seed,
+        config.poisson,
+    )
+    return [i + 1 for i in np.flatnonzero(arrivals.vehicle_class == VehicleClass.CAV).tolist()]
+
+
+class Simulation(EntryMixin, BookingMixin):
+    """A run on a corridor; `step()` advances one fixed step, `run()` to the end."""
+
+    _FLOATS = (
+        "position_m",
+        "speed_mps",
+        "accel_mps2",
+        "length_m",
+        "entry_position_m",
+        "entry_time_s",
+        "arrival_time_s",
+        "delay_s",
+        "fuel_l",
+        "fuel_drag_on_l",
+        "join_since_s",
+        "retry_at_s",
+        "last_change_s",
+        "seek_cap_mps",
+    )
+    _INTS = (
+        "vehicle_id",
+        "vehicle_class",
+        "lane",
+        "origin",
+        "destination",
+        "role",
+        "platoon_id",
+        "group",  #: the vehicle's type: index into the planners (heterogeneous fleets)
+    )
+    _BOOLS = ("missed_exit", "in_contact")
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        policy = config.policy
+        max_size = UNLIMITED if policy.max_size is None else policy.max_size
+        self.model = replace(
+            config.model, platooning=replace(config.model.platooning, max_size=max_size)
+        )
+        self.corridor = config.corridor
+        self.fleet = config.fleet
+        self.planner = FleetPlanner([self.model])
+        #: the same motion model over MOBIL's horizon, for the lane-change accelerations
+        self._horizon_model = replace(self.model, step_s=config.lane_change.horizon_s)
+        self.horizon_planner = FleetPlanner([self._horizon_model])
+        self._groups: dict[Overrides, int] = {Overrides(): 0}
+        self.brake_mps2 = -self.planner.min_accel_mps2
+        self.platoon_lanes = policy.platooning_lanes(self.corridor.lanes)
+        self.lane_change_model = LANE_CHANGE_MODELS[config.lane_change.model]()
+        self.merge_model = MERGE_MODELS[config.lane_change.merging]()
+        self.step_index = 0
+        self.collisions = 0
+        self.min_gap_m = np.inf
+        self.lane_changes = 0
+        self.missed_exits = 0
+        self._vehicle_updates = 0
+        self._next_platoon_id = 1
+        self._ramp_start = self.corridor.ramp_start_m
+        self._ramp_end = self.corridor.ramp_end_m
+        self._dest_x = self.corridor.destination_position_m
+        self._end_dest = len(self.corridor.off_ramps)
+        self._v: Columns = {
+            **{k: np.zeros(0) for k in self._FLOATS},
+            **{k: np.zeros(0, np.int64) for k in self._INTS},
+            **{k: np.zeros(0, bool) for k in self._BOOLS},
+        }
+        self.arrivals: Arrivals = draw_arrivals(
+            self.corridor,
+            config.od,
+            config.cav_share,
+            min(config.duration_s, config.demand_until_s),
+            config.seed,
+            config.poisson,
+        )
+        self._arrival_index = 0
+        self._next_id = self.arrivals.time_s.size + 1  # ids 1..n are the planned arrivals
+        self._queues: list[deque[int]] = [deque() for _ in self.corridor.origins]
+        self._incident_vehicle: dict[int, int] = {}
+        self._trips: list[TripRow] = []
+        self._trajectory_chunks: list[NDArray[np.void]] = []
+
+    # ---- state access -------------------------------------------------------------------------
+    @property
+    def vehicles(self) -> dict[str, np.ndarray]:
+        """Arrays of the vehicles on the road, sorted by (lane, position) (copies)."""
+        return {k: a.copy() for k, a in self._v.items()}
+
+    @property
+    def catchup_speed_mps(self) -> float:
+        """The speed a joiner may drive at."""
+        return self.model.platooning.catchup_speed_factor * self.model.road.free_speed_mps
+
+    def lane_context(self) -> LaneContext:
+        """What the lane-change and merging models see besides the table."""
+        return LaneContext(
+            self.corridor,
+            self.model,
+            self.config.lane_change,
+            self.planner,
+            self.horizon_planner,
+            self.platoon_lanes,
+            self.catchup_speed_mps,
+        )
+
+    def group_of(self, vehicle_id: int, vehicle_class: int) -> int:
+        """The vehicle type (planner group) of one vehicle, added on first use."""
+        overrides = self.fleet.overrides_of(vehicle_id, vehicle_class)
+        group = self._groups.get(overrides)
+        if group is None:
+            group = self.planner.add(overrides.apply(self.model))
+            self.horizon_planner.add(overrides.apply(self._horizon_model))
+            self._groups[overrides] = group
+        return group
+
+    def set_overrides(self, vehicle_id: int, overrides: Overrides) -> None:
+        """One vehicle's own parameters (a CAV node announced them), from now on."""
+        if overrides == Overrides():
+            return
+        self.fleet = self.fleet.with_vehicle(vehicle_id, overrides)
+        hit = np.flatnonzero(self._v["vehicle_id"] == vehicle_id)
+        if hit.size:
+            i = int(hit[0])
+            self._v["group"][i] = self.group_of(vehicle_id, int(self._v["vehicle_class"][i]))
+
+    def model_of(self, vehicle_id: int, vehicle_class: int) -> Model:
+        """The `Model` one vehicle drives with (its type's)."""
+        return self.planner.planners[self.group_of(vehicle_id, vehicle_class)].model
+
+    def add_vehicles(
+        self,
+        position_m: ArrayLike,
+        speed_mps: ArrayLike,
+        vehicle_class: ArrayLike,
+        lane: ArrayLike = 0,
+        destination: ArrayLike | None = None,
+    ) -> IntArray:
+        """Place vehicles (initial conditions, tests, benchmarks); returns their ids.
+
+        The caller keeps them apart; `destination` defaults to the corridor end; their origin is
+        the corridor start.
+        """
+        x = np.atleast_1d(np.asarray(position_m, dtype=np.float64))
+        n = x.size
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        dest = self._end_dest if destination is None else destination
+        cls = np.broadcast_to(np.asarray(vehicle_class, np.int64), (n,))
+        self._append(
+            {
+                "position_m": x,
+                "speed_mps": np.broadcast_to(np.asarray(speed_mps, np.float64), (n,)),
+                "length_m": np.full(n, self.model.vehicle.length_m),
+                "entry_position_m": x,
+                "entry_time_s": np.full(n, self.time_s),
+                "arrival_time_s": np.full(n, self.time_s),
+                "last_change_s": np.full(n, -np.inf),
+                "seek_cap_mps": np.full(n, np.inf),
+                "vehicle_id": ids,
+                "vehicle_class": cls,
+                "lane": np.broadcast_to(np.asarray(lane, np.int64), (n,)),
+                "destination": np.broadcast_to(np.asarray(dest, np.int64), (n,)),
+                "group": self._groups_of(ids, cls),
+            }
+        )
+        self._sort()
+        return ids
+
+    def add_vehicle(self, position_m: float, speed_mps: float, vehicle_class: int) -> int:
+        """Place one vehicle in lane 0 (initial conditions, tests); returns its id."""
+        return int(self.add_vehicles([position_m], [speed_mps], [vehicle_class])[0])
+
+    def _groups_of(self, ids: IntArray, classes: IntArray) -> IntArray:
+        if not self.fleet.by_class and not self.fleet.by_vehicle:
+            return np.zeros(ids.size, np.int64)
+        return np.array(
+            [self.group_of(v, c) for v, c in zip(ids.tolist(), classes.tolist(), strict=True)],
+            np.int64,
+        )
+
+    # ---- one step -----------------------------------------------------------------------------
+    def step(self) -> None:
+        """Advance every vehicle by one step from the state at time t (the embedded engine)."""
+        nb = self.begin_step()
+        self.form_platoons(nb)
+        self.finish_step(nb, self.plan(nb))
+
+    def begin_step(self) -> Neighbours:
+        """Let arrivals in, change lanes, apply incidents: what each vehicle sees then is the
+        state at t that the rest of the step's decisions use."""
+        now = self.time_s
+        self._arrive(now)
+        self._insert(now)
+        nb = neighbours(self._v, self._ramp_end)
+        if self.corridor.lanes > 1 or self.corridor.on_ramps:
+            ctx = self.lane_context()
+            changed = self.lane_change_model.change_lanes(self._v, nb, ctx, now, self.step_index)
+            if changed:
+                self.lane_changes += changed
+                self._sort()
+                nb = neighbours(self._v, self._ramp_end)
+            if self.corridor.on_ramps:
+                nb = self.merge_model.yield_to_mergers(self._v, nb, ctx)
+        nb.hold_speed_mps = self._incident_holds(now)
+        return nb
+
+    def plan(self, nb: Neighbours) -> FloatArray:
+        """Every vehicle's constrained acceleration: humans and leaders by RPA, members and
+        joiners by the controller (joiners capped at the catch-up speed)."""
+        s, m = self._v, self.model
+        role = s["role"]
+        cap = np.where(role == Role.JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
+        cap = np.minimum(cap, s["seek_cap_mps"])
+        return self.planner.accel(
+            s["group"],
+            s["speed_mps"],
+            nb.spacing_m,
+            nb.ahead_speed_mps,
+            nb.ahead_accel_mps2,
+            controlled_mask(role),
+            cap,
+            nb.hold_speed_mps,
+        ).accel_mps2
+
+    def finish_step(
+        self,
+        nb: Neighbours,
+        accel_mps2: FloatArray,
+        reported: Mapping[int, ReportedState] | None = None,
+    ) -> None:
+        """Move every vehicle with `accel_mps2`, book fuel and delay, let vehicles leave, detect
+        collisions.
+
+        Vehicles in `reported` (the CAVs of a distributed run, by id) take the state, role and
+        platoon they report for the end of the step instead.
+        """
+        m, s = self.model, self._v
+        now, dt = self.time_s, m.step_s
+        x, v = s["position_m"], s["speed_mps"]
+        x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
+        if reported:
+            apply_reported(
+                reported, s["vehicle_id"], x_new, v_new, a_eff, s["role"], s["platoon_id"]
+            )
+        rate, rate_drag = self._fuel_rates(nb, v, a_eff)
+        s["fuel_l"] = s["fuel_l"] + rate * dt
+        s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
+        s["delay_s"] = s["delay_s"] + delay_increment_s(v, m.road.free_speed_mps, dt)
+        if self.config.record_trajectories:
+            error = np.where(
+                controlled_mask(s["role"]),
+                spacing_error_m(
+                    nb.spacing_m, v, m.road.jam_spacing_m, self.planner.time_gap_s(s["group"])
+                ),
+                np.nan,
+            )
+            self._record(now, a_eff, nb.gap_m, error, rate)
+        s["position_m"], s["speed_mps"], s["accel_mps2"] = x_new, v_new, a_eff
+        self._vehicle_updates += x.size
+        self.step_index += 1
+        self._leave()
+        self._sort()
+        self._check_collisions()
+
+    def run(self) -> Result:
+        """Run to `duration_s`, or until the demand is over and everyone has left; return the
+        trips and measures."""
+        steps = self.config.steps
+        while self.step_index < steps and not self.finished:
+            self.step()
+        return self.result()
+
+    @property
+    def done(self) -> bool:
+        """The run is over: `duration_s` reached, or everyone has left."""
+        return self.step_index >= self.config.steps or self.finished
+
+    def take_over(self, vehicle_id: int) -> bool:
+        """Make a CAV a non-connected vehicle from now on (its node stopped answering)."""
+        s = self._v
+        hit = np.flatnonzero(s["vehicle_id"] == vehicle_id)
+        if not hit.size or s["vehicle_class"][hit[0]] != VehicleClass.CAV:
+            return False
+        i = int(hit[0])
+        s["vehicle_class"][i] = VehicleClass.HUMAN
+        s["role"][i], s["platoon_id"][i] = Role.NONE, 0
+        return True
+
+    @property
+    def finished(self) -> bool:
+        """No more arrivals, nobody queued and nobody on the road: later steps change nothing."""
+        return (
+            self._arrival_index == self.arrivals.time_s.size
+            and self._v["position_m"].size == 0
+            and not any(self._queues)
+        )
+
+    # ---- incidents ----------------------------------------------------------------------------
+    def _incident_holds(self, now: float) -> FloatArray | None:
+        """Imposed speeds of the vehicles an incident holds (inf elsewhere), None if none."""
+        if not self.config.incidents:
+            return None
+        s = self._v
+        x, lane, ids = s["position_m"], s["lane"], s["vehicle_id"]
+        hold = np.full(x.size, np.inf)
+        for k, incident in enumerate(self.config.incidents):
+            if not incident.start_s <= now < incident.start_s + incident.duration_s:
+                continue
+            if k not in self._incident_vehicle:  # pick the vehicle once, when it starts
+                past = np.flatnonzero((lane == incident.lane) & (x >= incident.position_m))
+                self._incident_vehicle[k] = int(ids[past[0]]) if past.size else -1
+            hold[ids == self._incident_vehicle[k]] = incident.speed_mps
+        return hold
+
+    # ---- platoons -----------------------------------------------------------------------------
+    def form_platoons(self, nb: Neighbours) -> None:
+        """`update_formation` on each platooning lane, front first; in per-link mode the vehicle
+        ahead on another link does not count, so a platoon never spans a link end."""
+        now = self.time_s
+        if not self.platoon_lanes:
+            return
+        s, m = self._v, self.model
+        lane, x, v = s["lane"], s["position_m"], s["speed_mps"]
+        is_cav = s["vehicle_class"] == VehicleClass.CAV
+        link = self.corridor.link_of(x) if self.config.policy.per_link else None
+        uniform = len(self.planner.planners) == 1
+        for ln in self.platoon_lanes:
+            lo, hi = (int(b) for b in np.searchsorted(lane, [ln, ln + 1]))
+            if hi == lo:
+                continue
+            # Front first, as views: update_formation writes the table's columns in place.
+            front = slice(hi - 1, lo - 1 if lo > 0 else None, -1)
+            k = hi - lo
+            ahead = np.arange(k, dtype=np.int64) - 1
+            if link is not None:
+                li = link[front]
+                cut = np.concatenate(([False], li[1:] != li[:-1]))
+                ahead = np.where(cut, -1, ahead)
+            spacing = np.where(ahead >= 0, nb.spacing_m[front], FAR_SPACING_M)
+            ahead_v = np.where(ahead >= 0, nb.ahead_speed_mps[front], v[front])
+            state = FormationState(
+                s["role"][front],
+                s["platoon_id"][front],
+                s["join_since_s"][front],
+                s["retry_at_s"][front],
+                self._next_platoon_id,
+            )
+            update_formation(
+                state,
+                now,
+                is_cav[front],
+                ahead,
+                spacing,
+                v[front],
+                ahead_v,
+                m,
+                None if uniform else self.planner.time_gap_s(s["group"][front]),
+            )
+            self._next_platoon_id = state.next_platoon_id
+
+    # ---- state bookkeeping --------------------------------------------------------------------
+    def _append(self, new: dict[str, np.ndarray]) -> None:
+        """Append vehicles (fields not given start at zero / NONE / False)."""
+        n = next(iter(new.values())).size
+        for k, arr in self._v.items():
+            add = new.get(k)
+            self._v[k] = np.concatenate((arr, np.zeros(n, arr.dtype) if add is None else add))
+
+    def _take(self, keep: NDArray[np.int64] | BoolArray) -> None:
+        for k in self._v:
+            self._v[k] = self._v[k][keep]
+
+    def _sort(self) -> None:
+        """Order by (lane, position): a vehicle's leader is then the next entry of its lane.
+        Most steps nobody entered, changed lanes or overtook, and the check is all they cost."""
+        lane, x = self._v["lane"], self._v["position_m"]
+        if lane.size < 2:
+            return
+        d_lane = lane[1:] - lane[:-1]
+        if np.all((d_lane > 0) | ((d_lane == 0) & (x[1:] >= x[:-1]))):
+            return
+        self._take(np.lexsort((x, lane)))

@@ -1,0 +1,267 @@
+"""`platoon run`: one scenario, embedded or distributed, into recordings/<run_id>/.
+
+The run directory is built under a hidden `.<run_id>.partial` name and renamed when complete, so
+an interrupted or failed run never looks like a result. It holds `scenario.yaml` (the scenario
+as run, overrides applied), `summary.json`, and for distributed runs `run.mcap` with its rosbag2
+`metadata.yaml`, `run.rrd`, and `logs/` of every node process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from platoon.engine import Result, SimConfig, Simulation, planned_cav_ids
+from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
+from platoon.metrics import format_table, moe
+from platoon.scenario import parse
+from tools.isolation import DomainClaim, claim_domain
+from tools.launcher import Child, Launch
+from tools.runfile_writer import METADATA_YAML
+
+
+@dataclass(frozen=True)
+class RunRequest:
+    """What the user asked for."""
+
+    scenario: Path
+    document: dict[str, Any]  #: the scenario as parsed YAML, overrides applied
+    mode: str  #: embedded, lockstep or realtime
+    out: Path
+    cavs_per_process: int = 1
+    timeout_s: float = 10.0
+    render: bool = True
+    v2v_delay_s: float = 0.0  #: real time: injected delay of the V2V beacons each CAV receives
+
+
+def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+    run_id = f"{stamp}-{name}-{mode}-s{seed}"
+    final, n = root / run_id, 1
+    while final.exists() or (root / f".{final.name}.partial").exists():
+        n += 1
+        final = root / f"{run_id}-{n}"
+    return final, root / f".{final.name}.partial"
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
+
+
+def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
+    """Run, and return the final run directory and its summary.
+
+    SIGINT and SIGTERM stop the run cleanly (every node process stopped, nothing renamed into
+    place), even when the launcher was started with SIGINT ignored (in the background); the
+    launcher then exits 130 or 143 (`tools.cli.main`). A distributed run first claims its ROS
+    domain (`tools.isolation.claim_domain`).
+    """
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    config = _config(request)
+    claim = None if request.mode == "embedded" else claim_domain(os.environ)
+    try:
+        final, partial = _run_dir(request.out, request.scenario.stem, request.mode, config.seed)
+        partial.mkdir(parents=True)
+        scenario_path = partial / "scenario.yaml"
+        scenario_path.write_text(yaml.safe_dump(request.document, sort_keys=False))
+        started = time.perf_counter()
+        if claim is None:
+            summary = _embedded(config, partial)
+        else:
+            summary = _distributed(request, config, scenario_path, partial, claim)
+    finally:
+        if claim is not None:
+            claim.release()
+    if request.render and (partial / "run.mcap").exists():
+        from tools.render import render
+
+        summary["rerun"] = render(partial).name
+    summary.update(
+        {
+            "run_id": final.name,
+            "scenario": str(request.scenario),
+            "mode": request.mode,
+            "launcher_wall_time_s": time.perf_counter() - started,
+        }
+    )
+    (partial / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    partial.rename(final)
+    return final, summary
+
+
+def _engine_summary(config: SimConfig, result: Result, wall: float) -> dict[str, Any]:
+    """summary.json of an in-process run."""
+    simulated_s = result.steps * config.model.step_s
+    return {
+        "lane_changes": result.lane_changes,
+        "missed_exits": result.missed_exits,
+        "seed": config.seed,
+        "duration_s": config.duration_s,
+        "step_s": config.model.step_s,
+        "vehicles": int(result.trips.size),
+        "on_road_at_end": result.on_road_at_end,
+        "queued_at_end": result.queued_at_end,
+        "collisions": result.collisions,
+        "min_gap_m": result.min_gap_m,
+        "takeovers": [],
+        "moe": moe(result.trips),
+        "wall_time_s": wall,
+        "simulated_s": simulated_s,
+        "real_time_factor": simulated_s / wall if wall > 0 else None,
+        "vehicle_updates_per_s": result.vehicle_updates / wall if wall > 0 else None,
+    }
+
+
+def _config(request: RunRequest) -> SimConfig:
+    """The validated configuration (single-lane, or a multi-lane corridor)."""
+    return parse(request.document)
+
+
+def _embedded(config: SimConfig, run_dir: Path) -> dict[str, Any]:
+    """The engine in-process, recording /clock and /world/state as the world node would."""
+    from platoon.agents.world import embedded_step, snapshot
+    from platoon_msgs_py import decode, qos
+    from platoon_msgs_py.channels import CLOCK, WORLD_STATE
+    from tools.runfile import RUN_MCAP, RunWriter
+
+    sim = Simulation(config)
+    started = time.perf_counter()
+    with RunWriter(run_dir / RUN_MCAP) as writer:
+        clock, state = (
+            writer.add_channel(c.topic, c.type_name, offered_qos_yaml=qos.offered_qos_yaml(c.qos))
+            for c in (CLOCK, WORLD_STATE)
+        )
+        while not sim.done:
+            view = sim.begin_step()
+            stamp_ns = round(sim.time_s * 1e9)
+            writer.write(clock, stamp_ns, decode.encode_clock(stamp_ns))
+            writer.write(state, stamp_ns, WORLD_STATE.encode(snapshot(sim)))
+            embedded_step(sim, view)
+    wall = time.perf_counter() - started
+    return _engine_summary(config, sim.result(), wall)
+
+
+def _recorder_failed(recorder: Child, run_dir: Path) -> RunFailedError:
+    """The recorder died: what is left of the recording, and how to finish it."""
+    if (run_dir / METADATA_YAML).exists():  # it finished the file before it went
+        return RunFailedError(f"the recorder failed ({recorder.exit_text()})")
+    return RunFailedError(
+        f"the recorder failed ({recorder.exit_text()}): run.mcap keeps every step but the last "
+        f"(it is flushed at every step) and has no index yet: `platoon repair {run_dir}` "
+        "finishes it"
+    )
+
+
+def _distributed(
+    request: RunRequest, config: SimConfig, scenario_path: Path, run_dir: Path, claim: DomainClaim
+) -> dict[str, Any]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(claim.domain_id))
+    launch = Launch(run_dir / "logs", env=env, pass_fds=(claim.fd,))
+    scenario = str(scenario_path)
+    mode = ["--mode", request.mode]
+    timeout = ["--timeout-s", str(request.timeout_s)]
+    try:
+        recorder = launch.start(
+            "recorder",
+            [
+                "record",
+                "--out",
+                str(run_dir),
+                "--lockstep" if request.mode == "lockstep" else "--realtime",
+            ],
+            essential=True,
+        )
+        if not launch.wait_for_line(recorder, "recorder: ready", 30.0):
+            raise RunFailedError(f"the recorder did not start: {launch.reason(recorder)}")
+        # The infrastructure first: with discovery on loopback, Fast DDS pings only the first
+        # few dozen participant ids of a domain, so the nodes everyone must find get the low ids.
+        summary_path = run_dir / "world_summary.json"
+        world = launch.start(
+            "world",
+            [
+                "world",
+                "--scenario",
+                scenario,
+                *mode,
+                *timeout,
+                "--summary",
+                str(summary_path),
+                "--recorded",
+            ],
+            essential=True,
+        )
+        launch.start("coordinator", ["coordinator", "--scenario", scenario], essential=True)
+        if not launch.wait_for_line(world, "waiting up to", 60.0):
+            raise RunFailedError(f"the world did not start: {launch.reason(world)}")
+        ids = planned_cav_ids(config)
+        per = max(1, request.cavs_per_process)
+        ros_args = ["--ros-args", "-p", f"v2v_delay_s:={request.v2v_delay_s}"]
+        for k in range(0, len(ids), per):
+            group = [str(v) for v in ids[k : k + per]]
+            launch.start(
+                f"cav_{'_'.join(group)}" if per == 1 else f"cavs_{k // per}",
+                [
+                    "cav",
+                    "--scenario",
+                    scenario,
+                    "--id",
+                    *group,
+                    *mode,
+                    "--exit-when-done",
+                    *ros_args,
+                ],
+                essential=False,
+            )
+        sampled = 0.0
+        while world.poll() is None:
+            if time.monotonic() - sampled > 1.0:
+                for child in launch.children:
+                    child.sample_memory()
+                sampled = time.monotonic()
+            failed = launch.failed_essential()
+            if failed is recorder:
+                raise _recorder_failed(recorder, run_dir)
+            if failed is not None:
+                raise RunFailedError(
+                    f"the {failed.name} failed ({failed.exit_text()}): {launch.reason(failed)}"
+                )
+            time.sleep(0.1)
+        if world.poll() != 0 or not summary_path.exists():
+            raise RunFailedError(f"the world failed ({world.exit_text()}): {launch.reason(world)}")
+        others = [c for c in launch.children if c is not recorder]
+        launch.stop(others)
+        launch.stop([recorder])
+        # 143: it had to be sent SIGTERM, and finished the file on it
+        if recorder.poll() not in (0, EXIT_TERMINATED) or not (run_dir / METADATA_YAML).exists():
+            raise _recorder_failed(recorder, run_dir)
+    finally:
+        launch.stop()
+    summary: dict[str, Any] = json.loads(summary_path.read_text())
+    summary_path.unlink()
+    summary["ros_domain_id"] = claim.domain_id
+    summary["processes"] = {
+        c.name: {"exit": c.poll(), "peak_rss_mb": round(c.peak_rss_mb, 1)} for c in launch.children
+    }
+    return summary
+
+
+def report(final: Path, summary: dict[str, Any]) -> str:
+    """What the user sees at the end of a run."""
+    lines = [
+        f"{summary['mode']} run of {summary['scenario']} (seed {summary['seed']}): "
+        f"{summary['duration_s']:g} s simulated in {summary['wall_time_s']:.1f} s wall, "
+        f"{summary['vehicles']} trips, {summary['collisions']} collisions"
+        + (f", {len(summary['takeovers'])} takeovers" if summary.get("takeovers") else ""),
+        format_table(summary["moe"]),
+        f"recording: {final}",
+    ]
+    return "\n".join(lines)
