@@ -36,6 +36,7 @@ from nodes.common import (
     run_nodes,
 )
 from platoon.agents.cav import CavAgent
+from platoon.behaviour.stability import stabilised
 from platoon.engine import Overrides
 from platoon.errors import UsageError
 from platoon.model.params import Model
@@ -79,7 +80,9 @@ class CavNode(Node):
             time_gap_s=float(get("time_gap_s").value),
             gain_per_s=float(get("gain_per_s").value),
         )
-        model = overrides.apply(model)
+        model, why = stabilised(overrides.apply(model))
+        if why is not None:
+            self.get_logger().warning(f"vehicle {vehicle_id}: {why}")
         self.mode = mode
         self.agent = CavAgent.create(vehicle_id, model)
         self.v2v_delay_s = float(get("v2v_delay_s").value)
@@ -107,7 +110,14 @@ class CavNode(Node):
         )
         self._params_pub.publish(
             VEHICLE_PARAMS.to_msg(
-                VehicleParams(vehicle_id, *(float(v or 0.0) for v in overrides.values()), 0.0)
+                VehicleParams(
+                    vehicle_id,
+                    model.vehicle.mass_kg,
+                    model.vehicle.power_kw,
+                    model.controller.time_gap_s,
+                    model.controller.gain_per_s,
+                    0.0,
+                )
             )
         )
         # The hello: lockstep beacons are reliable and transient local, so one hello reaches

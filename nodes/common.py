@@ -114,7 +114,7 @@ def _note_signals(seen: list[int]) -> dict[int, Any]:
     if options == SignalHandlerOptions.NO:
         return {}
     uninstall_signal_handlers()
-    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous: dict[int, Any] = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     for signum, handler in previous.items():
 
         def note(s: int, frame: FrameType | None, handler: Any = handler) -> None:

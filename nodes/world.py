@@ -428,6 +428,7 @@ class WorldNode(Node):
         simulated_s = result.steps * self.config.model.step_s
         return {
             "lane_changes": result.lane_changes,
+            "string_stability": self.sim.notes,
             "missed_exits": result.missed_exits,
             "mode": str(self.mode),
             "seed": self.config.seed,

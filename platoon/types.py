@@ -23,10 +23,14 @@ class Role(IntEnum):
     JOINING = 3  #: catching up with a platoon ahead, at most catch-up speed for a limited time
 
 
+_FOLLOWER, _JOINING = int(Role.FOLLOWER), int(Role.JOINING)  # enum lookups cost per step
+
+
 def controlled_mask(role: NDArray[np.int64]) -> NDArray[np.bool_]:
     """Platoon followers and joiners: the vehicles the controller drives (eq 13); the others
     (humans, leaders, CAVs alone) drive by the RPA (eq 10)."""
-    return np.asarray((role == Role.FOLLOWER) | (role == Role.JOINING), dtype=bool)
+    mask: NDArray[np.bool_] = (role == _FOLLOWER) | (role == _JOINING)
+    return mask
 
 
 class VehicleClass(IntEnum):

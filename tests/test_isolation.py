@@ -3,6 +3,7 @@ fail loudly instead of mixing their messages."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -98,10 +99,10 @@ def test_two_runs_forced_onto_one_domain_fail_loudly(tmp_path: Path) -> None:
         line = _failed_line(_start_run(tmp_path / "b", env), 30.0)
         assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} is in use by another platoon run" in line
         assert not (tmp_path / "b").exists() or not list((tmp_path / "b").iterdir())
-        # a and c: each world sees the other's nodes, and each run stops saying so
+        # a and c: each world sees the other's nodes (whichever are up), and stops saying so
+        seen = rf"another run is on ROS domain {env['ROS_DOMAIN_ID']}: 2 (world|coordinator|"
         for run in runs:
-            line = _failed_line(run)
-            assert f"another run is on ROS domain {env['ROS_DOMAIN_ID']}: 2 world nodes" in line
+            assert re.search(seen + "platoon_recorder) nodes", _failed_line(run))
     finally:
         for run in runs:
             if run.poll() is None:

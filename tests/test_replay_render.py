@@ -7,6 +7,7 @@ messages (exact CDR), with the system's QoS in the channel metadata.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -399,8 +400,11 @@ def test_render_writes_a_loadable_rrd(tmp_path: Path) -> None:
         assert f"{path} " not in text, path
 
 
-def test_render_reads_an_unfinished_recording(tmp_path: Path) -> None:
+def test_render_and_replay_of_an_unfinished_recording_say_what_they_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from tools.render import main, read_run
+    from tools.runfile import RunReader
 
     run_dir = tmp_path / "run"
     make_render_run(run_dir, steps=3000, vehicles=20)
@@ -413,6 +417,94 @@ def test_render_reads_an_unfinished_recording(tmp_path: Path) -> None:
     assert [e.kind for e in events] == [1, 2]
     assert main([str(run_dir), "--out", str(tmp_path / "x.rrd")]) == 0
     assert (tmp_path / "x.rrd").stat().st_size > 10_000
+    steps = cut.step_ns.size
+    hint = rf"run.mcap ends mid-chunk \(recorder killed\?\): run `platoon repair {run_dir}` to"
+    err = capsys.readouterr().err
+    read = rf"render: read {steps} of an unknown number of steps"
+    assert re.fullmatch(rf"{read}; {hint} finish it\n", err), err
+    pytest.importorskip("rclpy")
+    from nodes.replay import _check_usable
+
+    _check_usable(RunReader(run_dir))  # what replay says before it starts
+    read = rf"replay: read \d+ messages \({steps} steps\) of an unknown number"
+    err = capsys.readouterr().err
+    assert re.fullmatch(rf"{read}; {hint} finish it\n", err), err
+
+
+def test_a_recording_with_nothing_in_it_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tools.render import main as render
+
+    pytest.importorskip("rclpy")
+    from nodes.replay import main as replay
+
+    run_dir = tmp_path / "run"
+    make_render_run(run_dir, steps=10, vehicles=2)
+    data = (run_dir / "run.mcap").read_bytes()
+    header_end = 8 + 9 + int.from_bytes(data[9:17], "little")  # magic, then the header record
+    for size, ending in ((header_end, "ends after its header"), (0, "is empty")):
+        (run_dir / "run.mcap").write_bytes(data[:size])  # a recorder killed before its 1st step
+        for main, what in (
+            (render, "nothing to render: no /world/state"),
+            (replay, "nothing to replay: no messages"),
+        ):
+            assert main([str(run_dir)]) == 2
+            err = capsys.readouterr().err
+            assert err == f"platoon: error: {run_dir}/run.mcap: {what} (run.mcap {ending})\n"
+
+
+def _blueprint_components(rrd: Path) -> dict[str, dict[str, Any]]:
+    """The default blueprint stored in an .rrd, read back: entity path -> component -> its
+    instances (a pyarrow array, from the last row logged)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(rrd)
+    (blueprint,) = reader.blueprints()
+    found: dict[str, dict[str, Any]] = defaultdict(dict)
+    for chunk in reader.stream(store=blueprint).to_chunks():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" in name:  # Archetype:field columns (not row ids or timelines)
+                found[chunk.entity_path][name] = batch.column(name)[-1].values
+    return found
+
+
+def _boundaries(time_ranges: Any) -> list[tuple[str, str]]:
+    """(start, end) kinds of TimeRange structs: Infinite, Absolute or CursorRelative (read from
+    the union arrays: pyarrow's union scalars lose the type code)."""
+
+    def kinds(union: Any) -> list[str]:
+        names = {code: union.type.field(i).name for i, code in enumerate(union.type.type_codes)}
+        return [names[code] for code in union.type_codes.to_pylist()]
+
+    starts, ends = kinds(time_ranges.field("start")), kinds(time_ranges.field("end"))
+    return list(zip(starts, ends, strict=True))
+
+
+def test_render_blueprint_shows_the_whole_run_in_every_time_series(tmp_path: Path) -> None:
+    from tools.render import SERIES, TIMELINE, render
+
+    run_dir = tmp_path / "run"
+    make_render_run(run_dir, steps=1000, vehicles=6)  # 100 s: longer than the viewer's +-30 s
+    found = _blueprint_components(render(run_dir))
+    plots = [
+        path
+        for path, components in found.items()
+        if "ViewBlueprint:class_identifier" in components
+        and components["ViewBlueprint:class_identifier"].to_pylist() == ["TimeSeries"]
+    ]
+    assert len(plots) == len(SERIES)
+    whole = [("Infinite", "Infinite")]
+    for plot in plots:
+        # unset, the viewer shows 30 s either side of the cursor, which opens at the end
+        assert f"{plot}/TimeAxis" in found, "no x-axis range in the blueprint"
+        axis = found[f"{plot}/TimeAxis"]["TimeAxis:view_range"]  # what the x axis spans
+        assert _boundaries(axis) == whole
+        visible = found[f"{plot}/VisibleTimeRanges"]["VisibleTimeRanges:ranges"]  # what it queries
+        assert visible.field("timeline").to_pylist() == [TIMELINE]
+        assert _boundaries(visible.field("range")) == whole
+    assert found["/time_panel"]["TimePanelBlueprint:timeline"].to_pylist() == [TIMELINE]
 
 
 def test_gap_and_spacing_error() -> None:

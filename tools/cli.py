@@ -7,6 +7,7 @@
     platoon repair RUN_DIR                     finish the recording of a run whose recorder died
     platoon study table3|table4 [--quick]      the paper's configuration study and MPR sweep
     platoon study check [--samples E:1 ...]    a study sample embedded and distributed, compared
+    platoon stability [--out docs] [--quick]   the string-stability suite, docs/string_stability.md
     platoon report                             docs/results.md from the studies' outputs
 
 Bad input gets one line on stderr naming what is wrong and exit code 2, never a traceback: every
@@ -47,6 +48,7 @@ NODE_COMMANDS = {
     "render": "tools.render",
     "repair": "tools.runfile",
     "study": "studies.cli",
+    "stability": "studies.string_stability",
     "report": "studies.report",
 }
 MODES = ("lockstep", "realtime", "embedded")

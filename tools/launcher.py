@@ -78,7 +78,8 @@ class Child:
 
 @dataclass
 class Launch:
-    """A set of node processes sharing one DDS domain on loopback."""
+    """A set of node processes sharing one DDS domain on loopback (the caller's `env` names it:
+    `tools.isolation.claim_domain`)."""
 
     log_dir: Path
     env: dict[str, str] = field(default_factory=lambda: dict(os.environ))
@@ -87,7 +88,6 @@ class Launch:
 
     def __post_init__(self) -> None:
         self.env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        self.env.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.log_dir.mkdir(parents=True, exist_ok=True)
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from platoon.engine import Result, SimConfig, Simulation, planned_cav_ids
+from platoon.engine import SimConfig, Simulation, planned_cav_ids
 from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
 from platoon.metrics import format_table, moe
 from platoon.scenario import parse
@@ -98,11 +98,13 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
     return final, summary
 
 
-def _engine_summary(config: SimConfig, result: Result, wall: float) -> dict[str, Any]:
+def _engine_summary(sim: Simulation, wall: float) -> dict[str, Any]:
     """summary.json of an in-process run."""
+    config, result = sim.config, sim.result()
     simulated_s = result.steps * config.model.step_s
     return {
         "lane_changes": result.lane_changes,
+        "string_stability": sim.notes,
         "missed_exits": result.missed_exits,
         "seed": config.seed,
         "duration_s": config.duration_s,
@@ -147,7 +149,7 @@ def _embedded(config: SimConfig, run_dir: Path) -> dict[str, Any]:
             writer.write(state, stamp_ns, WORLD_STATE.encode(snapshot(sim)))
             embedded_step(sim, view)
     wall = time.perf_counter() - started
-    return _engine_summary(config, sim.result(), wall)
+    return _engine_summary(sim, wall)
 
 
 def _recorder_failed(recorder: Child, run_dir: Path) -> RunFailedError:

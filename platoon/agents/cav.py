@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from platoon.behaviour.guard import FAR_SPACING_M
-from platoon.behaviour.planner import MotionPlanner, integrate
+from platoon.behaviour.planner import FleetPlanner, integrate
 from platoon.model.params import Model
 from platoon.types import Beacon, Command, CommandKind, Role, Sensing, controlled_mask
 
@@ -23,7 +23,7 @@ class CavAgent:
 
     vehicle_id: int
     model: Model
-    planner: MotionPlanner
+    planner: FleetPlanner  #: of this vehicle's one type, so it plans exactly as the engine does
     position_m: float = 0.0
     speed_mps: float = 0.0
     accel_mps2: float = 0.0
@@ -35,11 +35,16 @@ class CavAgent:
     commands_applied: int = 0  #: seq of the last command applied
     seq: int = 0
     spawned: bool = False
+    actuator_mps2: float = 0.0  #: the acceleration its drivetrain realised over the last step
+    #: commands not yet acting (the drivetrain's pure delay), oldest first
+    pending_mps2: tuple[float, ...] = ()
 
     @classmethod
     def create(cls, vehicle_id: int, model: Model) -> CavAgent:
         """A CAV not yet on the road."""
-        return cls(vehicle_id=vehicle_id, model=model, planner=MotionPlanner(model))
+        planner = FleetPlanner([model])
+        pending = (0.0,) * planner.max_delay_steps
+        return cls(vehicle_id=vehicle_id, model=model, planner=planner, pending_mps2=pending)
 
     def apply(self, command: Command) -> None:
         """Take a coordinator command (in seq order; an old or repeated one is ignored)."""
@@ -88,7 +93,11 @@ class CavAgent:
         controlled = controlled_mask(np.array([self.role], np.int64))
         cap = self.catchup_speed_mps if self.role is Role.JOINING else road.free_speed_mps
         cap = min(cap, sensing.speed_cap_mps)  # a vehicle drifting back to find a gap to its exit
+        ideal = self.planner.ideal
+        actuator = np.array([self.actuator_mps2])
+        pending = np.array([self.pending_mps2]).reshape(1, len(self.pending_mps2))
         plan = self.planner.accel(
+            np.zeros(1, np.int64),
             np.array([self.speed_mps]),
             np.array([spacing]),
             np.array([ahead_v]),
@@ -96,11 +105,17 @@ class CavAgent:
             controlled,
             np.array([cap]),
             np.array([sensing.hold_speed_mps if sensing.hold else np.inf]),
+            None if ideal else actuator,
+            None if ideal else pending,
         )
+        accel = plan.accel_mps2
+        if not ideal:  # the drivetrain, exactly as the engine runs it
+            accel = self.planner.actuate(np.zeros(1, np.int64), accel, actuator, pending)
+            self.actuator_mps2, self.pending_mps2 = float(accel[0]), tuple(pending[0].tolist())
         x, v, a = integrate(
             np.array([self.position_m]),
             np.array([self.speed_mps]),
-            plan.accel_mps2,
+            accel,
             self.model.step_s,
         )
         self.position_m, self.speed_mps, self.accel_mps2 = float(x[0]), float(v[0]), float(a[0])

@@ -75,7 +75,7 @@ class Coordinator:
             return None
         return np.array(
             [
-                self.fleet.overrides_of(v, c).apply(self.model).controller.time_gap_s
+                self.fleet.model_of(self.model, v, c)[0].controller.time_gap_s
                 for v, c in zip(ids, classes, strict=True)
             ]
         )

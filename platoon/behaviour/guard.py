@@ -73,18 +73,25 @@ def gap_is_safe(
     jam_spacing_m: float,
     step_s: float,
     min_gap_m: float,
+    follower_virtual_speed_mps: ArrayLike | None = None,
+    follower_advance_m: ArrayLike = 0.0,
 ) -> BoolArray:
     """One pair (leader ahead, follower behind, front-bumper positions) after a change: bumper gap
-    >= min_gap and the guard's invariant. Use `leader_position_m` = +inf for "no leader"."""
+    >= min_gap and the guard's invariant. Use `leader_position_m` = +inf for "no leader". With a
+    drivetrain lag or delay the follower's braking is that of its virtual vehicle (its speed,
+    and how far it goes while the commands in its pipeline act: `platoon.model.actuation`)."""
     xl = np.asarray(leader_position_m, dtype=np.float64)
     xf = np.asarray(follower_position_m, dtype=np.float64)
     none = np.isinf(xl)
     spacing = np.where(none, FAR_SPACING_M, xl - xf)
     gap_ok = spacing - np.asarray(leader_length_m, dtype=np.float64) >= min_gap_m
+    w = follower_speed_mps if follower_virtual_speed_mps is None else follower_virtual_speed_mps
+    if follower_virtual_speed_mps is not None:
+        spacing = spacing - np.where(none, 0.0, follower_advance_m)
     brake_ok = can_brake_fully(
-        follower_speed_mps,
+        w,
         spacing,
-        np.where(none, follower_speed_mps, leader_speed_mps),
+        np.where(none, w, leader_speed_mps),
         max_decel_mps2,
         jam_spacing_m,
         step_s,

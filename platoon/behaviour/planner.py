@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from platoon.behaviour.controller import CONTROLLERS, LongitudinalController, spacing_error_m
 from platoon.behaviour.guard import safe_speed_mps
+from platoon.model.actuation import realise, virtual_state
 from platoon.model.carfollowing import (
     VanAerde,
     collision_accel_mps2,
@@ -48,6 +49,10 @@ class MotionPlanner:
         self.model = model
         road, ctrl = model.road, model.controller
         self.controller: LongitudinalController = CONTROLLERS[ctrl.law](model)
+        self.actuation = model.vehicle.actuation
+        self.delay_steps = self.actuation.delay_steps(model.step_s)
+        self.alpha = self.actuation.alpha(model.step_s)
+        self.lag_time_constant_s = self.actuation.time_constant_s(model.step_s)
         self.jam_spacing_m = road.jam_spacing_m
         self.min_accel_mps2 = min_accel_mps2(model.vehicle, road)
         self.road_van_aerde = VanAerde.from_road(road)
@@ -69,14 +74,19 @@ class MotionPlanner:
         controlled: NDArray[np.bool_],
         speed_cap_mps: FloatArray,
         hold_speed_mps: FloatArray | None = None,
+        actuator_mps2: FloatArray | None = None,
+        pending_mps2: FloatArray | None = None,
     ) -> Plan:
-        """Constrained acceleration of each vehicle from its state and the vehicle ahead at time t.
+        """Constrained command of each vehicle from its state and the vehicle ahead at time t.
 
         `spacing_m` is front to front (FAR_SPACING_M, with ahead speed = own speed and ahead accel
         0, where nothing is ahead); `controlled` marks platoon followers and joiners (eq 13),
         the others drive by the enhanced RPA (eq 10); `speed_cap_mps` is v_f, or the catch-up
         speed for joiners (above it a vehicle coasts down); `hold_speed_mps` is an imposed speed
-        (an incident: the vehicle brakes to it as hard as it must), inf where none.
+        (an incident: the vehicle brakes to it as hard as it must), inf where none. With a
+        drivetrain lag or delay, `actuator_mps2` (last step's realised acceleration) and
+        `pending_mps2` (vehicles x D commands not yet acting, oldest first) give the virtual
+        vehicle the guard reasons about (`platoon.model.actuation`).
         """
         m = self.model
         veh, road, dt = m.vehicle, m.road, m.step_s
@@ -116,10 +126,18 @@ class MotionPlanner:
         b_kin = kinematic_decel_mps2(v, ahead_speed_mps, spacing_m, self.jam_spacing_m)
         a = np.where(a <= 0.0, np.minimum(a, collision_accel_mps2(b_kin, veh, road)), a)  # eq 7
 
+        # The guard, on the lag-free virtual vehicle once the pipeline has acted (= (x, v) for
+        # the ideal vehicle): its next speed w' = w + u dt must let it stop in time.
+        w, room_m = v, spacing_m
+        if not self.actuation.ideal and actuator_mps2 is not None and pending_mps2 is not None:
+            w, advance_m = virtual_state(
+                v, actuator_mps2, pending_mps2, self.lag_time_constant_s, -self.min_accel_mps2, dt
+            )
+            room_m = spacing_m - advance_m
         v_safe = safe_speed_mps(
-            v, spacing_m, ahead_speed_mps, -self.min_accel_mps2, self.jam_spacing_m, dt
+            w, room_m, ahead_speed_mps, -self.min_accel_mps2, self.jam_spacing_m, dt
         )
-        a = np.where(v_safe > 0.0, np.minimum(a, (v_safe - v) / dt), self.min_accel_mps2)
+        a = np.where(v_safe > 0.0, np.minimum(a, (v_safe - w) / dt), self.min_accel_mps2)
         a = np.maximum(a, self.min_accel_mps2)  # eq 9, second line
         error = np.where(
             controlled,
@@ -157,6 +175,40 @@ class FleetPlanner:
         """a_min (eq 6), the same for every type."""
         return self.planners[0].min_accel_mps2
 
+    @property
+    def ideal(self) -> bool:
+        """Every type's drivetrain is ideal: the command is the acceleration."""
+        return all(p.actuation.ideal for p in self.planners)
+
+    @property
+    def max_delay_steps(self) -> int:
+        """The longest pure delay of any type, in steps (the pipeline's width)."""
+        return max(p.delay_steps for p in self.planners)
+
+    def actuate(
+        self,
+        group: NDArray[np.int64],
+        command_mps2: FloatArray,
+        actuator_mps2: FloatArray,
+        pending_mps2: FloatArray,
+    ) -> FloatArray:
+        """The acceleration each vehicle's drivetrain realises over this step from its command,
+        and the pipeline moved on by one step, in place (`platoon.model.actuation`)."""
+        realised = np.empty(command_mps2.size)
+        for g, planner in enumerate(self.planners):
+            idx = np.flatnonzero(group == g) if len(self.planners) > 1 else slice(None)
+            d = planner.delay_steps
+            if d == 0:
+                acting = command_mps2[idx]
+            else:
+                queue = pending_mps2[idx, :d]
+                acting = queue[:, 0].copy()
+                queue[:, :-1] = queue[:, 1:]
+                queue[:, -1] = command_mps2[idx]
+                pending_mps2[idx, :d] = queue
+            realised[idx] = realise(actuator_mps2[idx], acting, planner.alpha)
+        return realised
+
     def time_gap_s(self, group: NDArray[np.int64]) -> FloatArray:
         """Each vehicle's desired time gap h_des (its controller's)."""
         gaps = np.array([p.controller.time_gap_s for p in self.planners])
@@ -172,10 +224,14 @@ class FleetPlanner:
         controlled: NDArray[np.bool_],
         speed_cap_mps: FloatArray,
         hold_speed_mps: FloatArray | None = None,
+        actuator_mps2: FloatArray | None = None,
+        pending_mps2: FloatArray | None = None,
     ) -> Plan:
-        """`MotionPlanner.accel` of each vehicle with its own type's planner."""
+        """`MotionPlanner.accel` of each vehicle with its own type's planner (`pending_mps2`:
+        vehicles x the longest delay; each type reads its own first D columns)."""
         if len(self.planners) == 1:
-            return self.planners[0].accel(
+            planner = self.planners[0]
+            return planner.accel(
                 speed_mps,
                 spacing_m,
                 ahead_speed_mps,
@@ -183,6 +239,8 @@ class FleetPlanner:
                 controlled,
                 speed_cap_mps,
                 hold_speed_mps,
+                actuator_mps2,
+                None if pending_mps2 is None else pending_mps2[:, : planner.delay_steps],
             )
         accel, error = np.empty(speed_mps.size), np.empty(speed_mps.size)
         for g, planner in enumerate(self.planners):
@@ -196,6 +254,8 @@ class FleetPlanner:
                     controlled[idx],
                     speed_cap_mps[idx],
                     None if hold_speed_mps is None else hold_speed_mps[idx],
+                    None if actuator_mps2 is None else actuator_mps2[idx],
+                    None if pending_mps2 is None else pending_mps2[idx, : planner.delay_steps],
                 )
                 accel[idx], error[idx] = plan.accel_mps2, plan.spacing_error_m
         return Plan(accel, error)
@@ -211,7 +271,7 @@ def integrate(
     """
     v_end = speed_mps + accel_mps2 * step_s
     stops = v_end < 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         stop_distance = np.where(stops, speed_mps * speed_mps / (-2.0 * accel_mps2), 0.0)
     distance = np.where(stops, stop_distance, 0.5 * (speed_mps + v_end) * step_s)
     v_next = np.maximum(v_end, 0.0)

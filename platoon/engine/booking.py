@@ -159,12 +159,16 @@ class BookingMixin:
             if same_front.any():
                 same_rear = np.concatenate(([False], same_front[:-1]))
                 rear_gap = np.concatenate(([np.inf], nb.gap_m[:-1]))
+                cut = np.flatnonzero(same_front | same_rear)  # only members' fuel changes
                 drag = platoon_drag_ratio(
-                    nb.gap_m, same_front, rear_gap, same_rear, m.vehicle.length_m
+                    nb.gap_m[cut],
+                    same_front[cut],
+                    rear_gap[cut],
+                    same_rear[cut],
+                    m.vehicle.length_m,
                 )
                 rate_drag = rate.copy()
-                cut = np.flatnonzero(drag != 1.0)  # only platoon members' fuel changes
-                rate_drag[cut] = self._fuel_rate(v[cut], a[cut], drag[cut], s["group"][cut])
+                rate_drag[cut] = self._fuel_rate(v[cut], a[cut], drag, s["group"][cut])
         return (rate_drag if m.fuel.drag_reduction else rate), rate_drag
 
     def _fuel_rate(

@@ -13,6 +13,7 @@ from enum import StrEnum
 from types import MappingProxyType
 
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.behaviour.stability import stabilised
 from platoon.model.params import Model
 from platoon.road.corridor import END, START, Corridor, OdFlow
 from platoon.types import VehicleClass, VehicleParams
@@ -87,6 +88,8 @@ class Overrides:
     power_kw: float | None = None
     time_gap_s: float | None = None
     gain_per_s: float | None = None
+    actuator_lag_s: float | None = None  #: the drivetrain (`platoon.model.actuation`)
+    actuator_delay_s: float | None = None
 
     def apply(self, model: Model) -> Model:
         """`model` with these values in place of its own."""
@@ -95,6 +98,10 @@ class Overrides:
             vehicle = replace(vehicle, mass_kg=self.mass_kg)
         if self.power_kw is not None:
             vehicle = replace(vehicle, power_kw=self.power_kw)
+        if self.actuator_lag_s is not None:
+            vehicle = replace(vehicle, actuator_lag_s=self.actuator_lag_s)
+        if self.actuator_delay_s is not None:
+            vehicle = replace(vehicle, actuator_delay_s=self.actuator_delay_s)
         if self.time_gap_s is not None:
             controller = replace(controller, time_gap_s=self.time_gap_s)
         if self.gain_per_s is not None:
@@ -112,7 +119,14 @@ class Overrides:
 
     def values(self) -> tuple[float | None, ...]:
         """The fields in declaration order."""
-        return (self.mass_kg, self.power_kw, self.time_gap_s, self.gain_per_s)
+        return (
+            self.mass_kg,
+            self.power_kw,
+            self.time_gap_s,
+            self.gain_per_s,
+            self.actuator_lag_s,
+            self.actuator_delay_s,
+        )
 
 
 def announced(model: Model, params: VehicleParams) -> Overrides:
@@ -143,6 +157,14 @@ class Fleet:
         own = self.by_vehicle.get(vehicle_id)
         return out if own is None else out.merged(own)
 
+    def model_of(
+        self, base: Model, vehicle_id: int, vehicle_class: int
+    ) -> tuple[Model, str | None]:
+        """The model one vehicle drives with (the one place that says so): `base` with its
+        class's and its own overrides, its time gap raised to the string-stable bound of its
+        drivetrain if below it (`behaviour.stability`), and why it was raised (None: not)."""
+        return stabilised(self.overrides_of(vehicle_id, vehicle_class).apply(base))
+
     def with_vehicle(self, vehicle_id: int, overrides: Overrides) -> Fleet:
         """This fleet with one vehicle's overrides added (on top of any it had)."""
         own = self.by_vehicle.get(vehicle_id, Overrides()).merged(overrides)
@@ -168,8 +190,9 @@ class SimConfig:
     record_trajectories: bool = False
 
     def model_of(self, vehicle_id: int, vehicle_class: int) -> Model:
-        """The model one vehicle drives with: the run's, with its class's and its own overrides."""
-        return self.fleet.overrides_of(vehicle_id, vehicle_class).apply(self.model)
+        """The model one vehicle drives with: the run's, with its class's and its own overrides,
+        its time gap raised to the string-stable bound of its drivetrain if below it."""
+        return self.fleet.model_of(self.model, vehicle_id, vehicle_class)[0]
 
     @property
     def steps(self) -> int:

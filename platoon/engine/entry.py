@@ -52,6 +52,24 @@ class EntryMixin:
     def _van_aerde(self) -> VanAerde:
         return self.planner.planners[0].road_van_aerde
 
+    def _can_stop_from_mps(self, k: int, ahead_speed_mps: float, room_m: float) -> float:
+        """The highest speed arrival `k` may enter at and still stop `room_m` (beyond s_j)
+        behind where the vehicle ahead stops braking as hard: v^2 <= v_l^2 + 2 B room. With a
+        drivetrain lag or delay, its virtual vehicle (`platoon.model.actuation`: entering with
+        no acceleration and an empty pipeline, w = v + tau_d B, and D dt w further before its
+        commands act) must: w <= -B D dt + sqrt((B D dt)^2 + v_l^2 + 2 B room)."""
+        b = self.brake_mps2
+        reach = ahead_speed_mps**2 + 2.0 * b * room_m
+        planner = self.planner.planners[self.group_of(k + 1, int(self.arrivals.vehicle_class[k]))]
+        if planner.actuation.ideal:
+            return float(np.sqrt(reach)) * 0.999
+        lead = b * planner.delay_steps * self.model.step_s
+        w = -lead + float(np.sqrt(lead * lead + reach))
+        return (w - planner.lag_time_constant_s * b) * 0.999
+
+    def group_of(self, vehicle_id: int, vehicle_class: int) -> int:
+        raise NotImplementedError
+
     def queued_ids(self) -> list[int]:
         """Ids of the vehicles waiting at their origins once this step's arrivals are in (the
         ones that may enter at the coming step among them)."""
@@ -73,19 +91,16 @@ class EntryMixin:
             self._arrival_index += 1
 
     def _entry_speed_mps(
-        self, lane_rear: int, x0_m: float, desired_mps: float, wall_m: float
+        self, k: int, lane_rear: int, x0_m: float, desired_mps: float, wall_m: float
     ) -> float | None:
-        """Speed for a vehicle entering at `x0_m` behind sorted index `lane_rear` (-1: none),
+        """Speed for arrival `k` entering at `x0_m` behind sorted index `lane_rear` (-1: none),
         or None without room: RPA steady state and the guard's invariant (it could stop behind
         the vehicle ahead braking as hard; for a ramp, before the ramp's end `wall_m`)."""
         m, s = self.model, self._v
-        b = self.brake_mps2
         speed = desired_mps
         if wall_m < np.inf:
-            speed = min(
-                speed,
-                float(np.sqrt(2.0 * b * max(wall_m - x0_m - m.road.jam_spacing_m, 0.0))) * 0.999,
-            )
+            room = max(wall_m - x0_m - m.road.jam_spacing_m, 0.0)
+            speed = min(speed, self._can_stop_from_mps(k, 0.0, room))
         if lane_rear >= 0:
             spacing = float(s["position_m"][lane_rear]) - x0_m
             room = spacing - m.road.jam_spacing_m
@@ -95,7 +110,7 @@ class EntryMixin:
             speed = min(
                 speed,
                 float(self._van_aerde.speed_mps(spacing)),
-                float(np.sqrt(ahead_v**2 + 2.0 * b * room)) * 0.999,
+                self._can_stop_from_mps(k, ahead_v, room),
             )
         return speed if speed > 0.0 else None
 
@@ -112,7 +127,7 @@ class EntryMixin:
             for lane in free:
                 lo, hi = np.searchsorted(lanes, [lane, lane + 1])
                 rear = int(lo) if hi > lo else -1
-                speed = self._entry_speed_mps(rear, 0.0, self.model.road.free_speed_mps, np.inf)
+                speed = self._entry_speed_mps(k, rear, 0.0, self.model.road.free_speed_mps, np.inf)
                 if speed is not None:
                     room = float(self._v["position_m"][rear]) if rear >= 0 else np.inf
                     options[lane] = (speed, room)
@@ -130,7 +145,11 @@ class EntryMixin:
             lo, hi = np.searchsorted(lanes, [lane, lane + 1])
             x0 = float(self._ramp_start[r])
             speed = self._entry_speed_mps(
-                int(lo) if hi > lo else -1, x0, ramp.entry_speed_mps, float(self._ramp_end[r])
+                q[0],
+                int(lo) if hi > lo else -1,
+                x0,
+                ramp.entry_speed_mps,
+                float(self._ramp_end[r]),
             )
             if speed is not None:
                 new.append((q.popleft(), lane, x0, speed))

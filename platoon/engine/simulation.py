@@ -35,9 +35,11 @@ from platoon.behaviour.guard import FAR_SPACING_M
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneContext
 from platoon.behaviour.planner import FleetPlanner, integrate
+from platoon.behaviour.stability import stabilised
 from platoon.engine.booking import BookingMixin, ReportedState, Result, TripRow, apply_reported
 from platoon.engine.config import UNLIMITED, Overrides, SimConfig
 from platoon.engine.entry import EntryMixin
+from platoon.model.actuation import virtual_state
 from platoon.model.fuel import (
     delay_increment_s,
 )
@@ -82,6 +84,7 @@ class Simulation(EntryMixin, BookingMixin):
         "retry_at_s",
         "last_change_s",
         "seek_cap_mps",
+        "actuator_mps2",  #: the acceleration the drivetrain realised over the last step
     )
     _INTS = (
         "vehicle_id",
@@ -99,9 +102,12 @@ class Simulation(EntryMixin, BookingMixin):
         self.config = config
         policy = config.policy
         max_size = UNLIMITED if policy.max_size is None else policy.max_size
-        self.model = replace(
+        model = replace(
             config.model, platooning=replace(config.model.platooning, max_size=max_size)
         )
+        self.model, why = stabilised(model)
+        #: why a vehicle type's parameters differ from the scenario's (string stability)
+        self.notes: list[str] = [] if why is None else [f"every vehicle: {why}"]
         self.corridor = config.corridor
         self.fleet = config.fleet
         self.planner = FleetPlanner([self.model])
@@ -128,6 +134,8 @@ class Simulation(EntryMixin, BookingMixin):
             **{k: np.zeros(0) for k in self._FLOATS},
             **{k: np.zeros(0, np.int64) for k in self._INTS},
             **{k: np.zeros(0, bool) for k in self._BOOLS},
+            #: commands not yet acting (pure delay), vehicles x the longest delay, oldest first
+            "pending_mps2": np.zeros((0, self.planner.max_delay_steps)),
         }
         self.arrivals: Arrivals = draw_arrivals(
             self.corridor,
@@ -172,9 +180,15 @@ class Simulation(EntryMixin, BookingMixin):
         overrides = self.fleet.overrides_of(vehicle_id, vehicle_class)
         group = self._groups.get(overrides)
         if group is None:
-            group = self.planner.add(overrides.apply(self.model))
-            self.horizon_planner.add(overrides.apply(self._horizon_model))
+            model, why = self.fleet.model_of(self.model, vehicle_id, vehicle_class)
+            group = self.planner.add(model)
+            self.horizon_planner.add(replace(model, step_s=self._horizon_model.step_s))
             self._groups[overrides] = group
+            if why is not None:
+                self.notes.append(f"vehicle type {overrides}: {why}")
+            width = self.planner.max_delay_steps - self._v["pending_mps2"].shape[1]
+            if width > 0:  # a longer delay than any so far: a wider pipeline
+                self._v["pending_mps2"] = np.pad(self._v["pending_mps2"], ((0, 0), (0, width)))
         return group
 
     def set_overrides(self, vehicle_id: int, overrides: Overrides) -> None:
@@ -255,17 +269,35 @@ class Simulation(EntryMixin, BookingMixin):
         now = self.time_s
         self._arrive(now)
         self._insert(now)
-        nb = neighbours(self._v, self._ramp_end)
+        nb = self._view()
         if self.corridor.lanes > 1 or self.corridor.on_ramps:
             ctx = self.lane_context()
             changed = self.lane_change_model.change_lanes(self._v, nb, ctx, now, self.step_index)
             if changed:
                 self.lane_changes += changed
                 self._sort()
-                nb = neighbours(self._v, self._ramp_end)
+                nb = self._view()
             if self.corridor.on_ramps:
                 nb = self.merge_model.yield_to_mergers(self._v, nb, ctx)
         nb.hold_speed_mps = self._incident_holds(now)
+        return nb
+
+    def _view(self) -> Neighbours:
+        """What each vehicle sees ahead, with the virtual vehicles of lagged drivetrains."""
+        nb = neighbours(self._v, self._ramp_end)
+        if not self.planner.ideal:
+            s, w, adv = self._v, np.empty(nb.leader.size), np.empty(nb.leader.size)
+            for g, planner in enumerate(self.planner.planners):
+                idx = np.flatnonzero(s["group"] == g)
+                w[idx], adv[idx] = virtual_state(
+                    s["speed_mps"][idx],
+                    s["actuator_mps2"][idx],
+                    s["pending_mps2"][idx, : planner.delay_steps],
+                    planner.lag_time_constant_s,
+                    self.brake_mps2,
+                    self.model.step_s,
+                )
+            nb.virtual_speed_mps, nb.virtual_advance_m = w, adv
         return nb
 
     def plan(self, nb: Neighbours) -> FloatArray:
@@ -284,6 +316,8 @@ class Simulation(EntryMixin, BookingMixin):
             controlled_mask(role),
             cap,
             nb.hold_speed_mps,
+            None if self.planner.ideal else s["actuator_mps2"],
+            None if self.planner.ideal else s["pending_mps2"],
         ).accel_mps2
 
     def finish_step(
@@ -301,11 +335,20 @@ class Simulation(EntryMixin, BookingMixin):
         m, s = self.model, self._v
         now, dt = self.time_s, m.step_s
         x, v = s["position_m"], s["speed_mps"]
+        if not self.planner.ideal:  # the drivetrain between command and acceleration
+            accel_mps2 = self.planner.actuate(
+                s["group"], accel_mps2, s["actuator_mps2"], s["pending_mps2"]
+            )
+            s["actuator_mps2"] = accel_mps2
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
         if reported:
             apply_reported(
                 reported, s["vehicle_id"], x_new, v_new, a_eff, s["role"], s["platoon_id"]
             )
+            if not self.planner.ideal:  # a CAV's drivetrain state, as far as its beacon says
+                mine = np.isin(s["vehicle_id"], list(reported))
+                s["actuator_mps2"][mine] = a_eff[mine]
+                s["pending_mps2"][mine] = a_eff[mine, None]
         rate, rate_drag = self._fuel_rates(nb, v, a_eff)
         s["fuel_l"] = s["fuel_l"] + rate * dt
         s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
@@ -385,41 +428,43 @@ class Simulation(EntryMixin, BookingMixin):
             return
         s, m = self._v, self.model
         lane, x, v = s["lane"], s["position_m"], s["speed_mps"]
-        is_cav = s["vehicle_class"] == VehicleClass.CAV
         link = self.corridor.link_of(x) if self.config.policy.per_link else None
         uniform = len(self.planner.planners) == 1
         for ln in self.platoon_lanes:
             lo, hi = (int(b) for b in np.searchsorted(lane, [ln, ln + 1]))
             if hi == lo:
                 continue
-            # Front first, as views: update_formation writes the table's columns in place.
+            # Front first, as contiguous copies (numpy is slow on reversed views), written back.
             front = slice(hi - 1, lo - 1 if lo > 0 else None, -1)
             k = hi - lo
             ahead = np.arange(k, dtype=np.int64) - 1
+            spacing = nb.spacing_m[front].copy()  # FAR_SPACING_M, own speed where none ahead
+            ahead_v = nb.ahead_speed_mps[front].copy()
+            speed = v[front].copy()
             if link is not None:
                 li = link[front]
-                cut = np.concatenate(([False], li[1:] != li[:-1]))
-                ahead = np.where(cut, -1, ahead)
-            spacing = np.where(ahead >= 0, nb.spacing_m[front], FAR_SPACING_M)
-            ahead_v = np.where(ahead >= 0, nb.ahead_speed_mps[front], v[front])
+                cut = np.flatnonzero(li[1:] != li[:-1]) + 1
+                ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
             state = FormationState(
-                s["role"][front],
-                s["platoon_id"][front],
-                s["join_since_s"][front],
-                s["retry_at_s"][front],
+                s["role"][front].copy(),
+                s["platoon_id"][front].copy(),
+                s["join_since_s"][front].copy(),
+                s["retry_at_s"][front].copy(),
                 self._next_platoon_id,
             )
             update_formation(
                 state,
                 now,
-                is_cav[front],
+                s["vehicle_class"][front] == VehicleClass.CAV,
                 ahead,
                 spacing,
-                v[front],
+                speed,
                 ahead_v,
                 m,
                 None if uniform else self.planner.time_gap_s(s["group"][front]),
             )
+            s["role"][front], s["platoon_id"][front] = state.role, state.platoon_id
+            s["join_since_s"][front], s["retry_at_s"][front] = state.join_since_s, state.retry_at_s
             self._next_platoon_id = state.next_platoon_id
 
     # ---- state bookkeeping --------------------------------------------------------------------
@@ -428,7 +473,8 @@ class Simulation(EntryMixin, BookingMixin):
         n = next(iter(new.values())).size
         for k, arr in self._v.items():
             add = new.get(k)
-            self._v[k] = np.concatenate((arr, np.zeros(n, arr.dtype) if add is None else add))
+            zeros = np.zeros((n, *arr.shape[1:]), arr.dtype)
+            self._v[k] = np.concatenate((arr, zeros if add is None else add))
 
     def _take(self, keep: NDArray[np.int64] | BoolArray) -> None:
         for k in self._v:

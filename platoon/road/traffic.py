@@ -35,6 +35,10 @@ class Neighbours:
     yields_to: IntArray = field(default_factory=lambda: np.zeros(0, np.int64))
     #: speed an incident imposes (inf where none); None: no incident is on
     hold_speed_mps: FloatArray | None = None
+    #: with drivetrain lags or delays: each vehicle's virtual speed and how far it goes while
+    #: its pending commands act (`platoon.model.actuation`); None: every vehicle is ideal
+    virtual_speed_mps: FloatArray | None = None
+    virtual_advance_m: FloatArray | None = None
 
 
 def neighbours(s: Columns, ramp_end_m: FloatArray) -> Neighbours:
@@ -48,18 +52,27 @@ def neighbours(s: Columns, ramp_end_m: FloatArray) -> Neighbours:
     if n == 0:
         empty = np.zeros(0)
         return Neighbours(np.zeros(0, np.int64), empty, empty, empty, empty, np.zeros(0, np.int64))
-    idx = np.arange(n)
-    has = np.zeros(n, bool)
-    has[:-1] = lane[1:] == lane[:-1]
-    leader = np.where(has, idx + 1, -1)
-    j = np.minimum(idx + 1, n - 1)
-    spacing = np.where(has, x[j] - x, FAR_SPACING_M)
-    ahead_v = np.where(has, v[j], v)
-    ahead_a = np.where(has, a[j], 0.0)
-    gap = np.where(has, x[j] - np.asarray(s["length_m"])[j] - x, np.inf)
-    wall = ~has & (lane < 0)
-    if np.any(wall):
-        spacing = np.where(wall, ramp_end_m[np.maximum(-lane - 1, 0)] - x, spacing)
-        ahead_v = np.where(wall, 0.0, ahead_v)
-        ahead_a = np.where(wall, 0.0, ahead_a)
+    # The next entry is the leader, except for the last vehicle of each lane (shifted slices
+    # and a few writes at the lane ends: the same values as a masked choice, without its cost).
+    last = np.append(np.flatnonzero(lane[1:] != lane[:-1]), n - 1)
+    leader = np.arange(1, n + 1, dtype=np.int64)
+    leader[last] = -1
+    spacing = np.empty(n)
+    spacing[:-1] = x[1:] - x[:-1]
+    spacing[last] = FAR_SPACING_M
+    ahead_v = np.empty(n)
+    ahead_v[:-1] = v[1:]
+    ahead_v[last] = v[last]
+    ahead_a = np.empty(n)
+    ahead_a[:-1] = a[1:]
+    ahead_a[last] = 0.0
+    gap = np.empty(n)
+    length = np.asarray(s["length_m"], dtype=np.float64)
+    gap[:-1] = x[1:] - length[1:] - x[:-1]
+    gap[last] = np.inf
+    wall = last[lane[last] < 0]  # the first vehicle of an acceleration lane: its end
+    if wall.size:
+        spacing[wall] = ramp_end_m[-lane[wall] - 1] - x[wall]
+        ahead_v[wall] = 0.0
+        ahead_a[wall] = 0.0
     return Neighbours(leader, spacing, ahead_v, ahead_a, gap, np.full(n, -1, np.int64))

@@ -249,6 +249,8 @@ SPEC_VEHICLE: dict[str, Spec] = {
     "length_m": Num(_V.length_m, lo=1.0, hi=30.0),
     "desired_decel_mps2": Num(_V.desired_decel_mps2, lo=0.0, hi=9.0, above=True),
     "throttle": Num(_V.throttle, lo=0.0, hi=1.0, above=True),
+    "actuator_lag_s": Num(_V.actuator_lag_s, lo=0.0, hi=2.0),
+    "actuator_delay_s": Num(_V.actuator_delay_s, lo=0.0, hi=1.0),
 }
 SPEC_CONTROLLER: dict[str, Spec] = {
     "time_gap_s": Num(_C.time_gap_s, lo=0.1, hi=5.0),
@@ -271,7 +273,9 @@ SPEC_INCIDENT: dict[str, Spec] = {
     "position_m": Num(0.0, lo=0.0),
     "lane": Num(0, lo=0, hi=5, integer=True),  #: 0 = rightmost; checked against the lanes
 }
-SPEC_FLEET_HUMAN: dict[str, Spec] = {k: SPEC_VEHICLE[k] for k in ("mass_kg", "power_kw")}
+SPEC_FLEET_HUMAN: dict[str, Spec] = {
+    k: SPEC_VEHICLE[k] for k in ("mass_kg", "power_kw", "actuator_lag_s", "actuator_delay_s")
+}
 SPEC_FLEET_CAV: dict[str, Spec] = {
     **SPEC_FLEET_HUMAN,
     **{k: SPEC_CONTROLLER[k] for k in ("time_gap_s", "gain_per_s")},

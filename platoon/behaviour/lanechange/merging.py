@@ -116,7 +116,9 @@ class CooperativeMerging:
             r, f = ramp_rows[open_], lo + j[open_] - back
             sp = virtual_spacing(r, f)
             ok = ~controlled[f] & ~busy[f] & (sp >= sj)
-            ok &= can_brake_fully(v[f], sp, v[r], ctx.brake_mps2, sj, m.step_s)
+            w = v[f] if nb.virtual_speed_mps is None else nb.virtual_speed_mps[f]
+            adv = 0.0 if nb.virtual_advance_m is None else nb.virtual_advance_m[f]
+            ok &= can_brake_fully(w, sp - adv, v[r], ctx.brake_mps2, sj, m.step_s)
             cap = np.minimum(v_f, s["seek_cap_mps"][f])
             a_horizon = ctx.horizon_planner.accel(
                 group[f], v[f], sp, v[r], a[r], np.zeros(f.size, bool), cap

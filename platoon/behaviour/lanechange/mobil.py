@@ -140,6 +140,8 @@ class Mobil:
         )
         length = s["length_m"]
         b, sj, dt = ctx.brake_mps2, m.road.jam_spacing_m, m.step_s
+        # followers brake as their virtual vehicles do (drivetrain lag or delay), if any
+        w, adv = nb.virtual_speed_mps, nb.virtual_advance_m
         safe = gap_is_safe(
             np.where(nl >= 0, x[np.maximum(nl, 0)], np.inf),
             v[np.maximum(nl, 0)],
@@ -150,6 +152,8 @@ class Mobil:
             sj,
             dt,
             lc.min_gap_m,
+            None if w is None else w[i],
+            0.0 if adv is None else adv[i],
         )
         safe &= gap_is_safe(
             np.where(nf >= 0, x[i], np.inf),
@@ -161,6 +165,8 @@ class Mobil:
             sj,
             dt,
             lc.min_gap_m,
+            None if w is None else w[np.maximum(nf, 0)],
+            0.0 if adv is None else adv[np.maximum(nf, 0)],
         )
         # KTH 2007 eq 1 with the motion model's own step: the new follower's next acceleration.
         has_nf = np.flatnonzero(nf >= 0)
