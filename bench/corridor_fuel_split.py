@@ -84,7 +84,9 @@ def main() -> None:
     args = p.parse_args()
     base = load(args.scenario)
     for name in args.config:
-        cfg = replace(base, seed=args.seed, policy=PAPER_CONFIGURATIONS[name])
+        cfg = replace(
+            base, seed=args.seed, policy=PAPER_CONFIGURATIONS[name], book_both_fuels=True
+        )
         if args.mpr is not None:
             cfg = replace(cfg, cav_share=args.mpr)
         t0 = time.perf_counter()

@@ -84,4 +84,5 @@ def task_config(base: SimConfig, task: Task) -> SimConfig:
         cav_share=task.case.penetration,
         policy=PAPER_CONFIGURATIONS[task.case.configuration],
         record_trajectories=False,
+        book_both_fuels=True,
     )

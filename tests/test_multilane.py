@@ -265,6 +265,7 @@ def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> Result:
         policy=policy,
         record_trajectories=True,
         seed=3,
+        book_both_fuels=True,
     )
     return run(config)[1]
 
@@ -311,6 +312,7 @@ def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
     base = SimConfig(
         corridor=corridor, od=(OdFlow("start", "end", 4200.0),), cav_share=0.8,
         duration_s=180.0, policy=policy, record_trajectories=True, seed=3,
+        book_both_fuels=True,
     )  # fmt: skip
     model = base.model
     on_model = replace(model, fuel=replace(model.fuel, drag_reduction=True))
@@ -323,6 +325,10 @@ def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:
     # Followers in platoons save fuel; nobody burns more for it.
     saved = off.trips["fuel_l"] - off.trips["fuel_drag_on_l"]
     assert saved.min() >= 0.0 and saved.max() > 0.0
+    # not asked for, the drag-on fuel is not booked (and says so), the rest is the same
+    plain = run(replace(base, book_both_fuels=False))[1]
+    assert np.isnan(plain.trips["fuel_drag_on_l"]).all()
+    assert np.array_equal(plain.trips["fuel_l"], off.trips["fuel_l"])
 
 
 def test_a_run_ends_once_the_demand_is_over_and_everyone_has_left() -> None:

@@ -144,6 +144,11 @@ class BookingMixin:
     def _take(self, keep: NDArray[np.int64] | BoolArray) -> None:
         raise NotImplementedError
 
+    @property
+    def _books_drag_fuel(self) -> bool:
+        """`fuel_drag_on_l` is booked (else trips carry NaN there)."""
+        return self.model.fuel.drag_reduction or self.config.book_both_fuels
+
     def _fuel_rates(
         self, nb: Neighbours, v: FloatArray, a: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
@@ -153,6 +158,8 @@ class BookingMixin:
         m, s = self.model, self._v
         rate = self._fuel_rate(v, a, None, s["group"])
         rate_drag = rate
+        if not (m.fuel.drag_reduction or self.config.book_both_fuels):
+            return rate, rate
         if self.platoon_lanes and v.size:
             pid = s["platoon_id"]
             same_front = (nb.leader >= 0) & (pid > 0) & (pid == pid[np.maximum(nb.leader, 0)])
@@ -242,7 +249,7 @@ class BookingMixin:
                     now - entry,
                     float(s["delay_s"][i]),
                     float(s["fuel_l"][i]),
-                    float(s["fuel_drag_on_l"][i]),
+                    float(s["fuel_drag_on_l"][i]) if self._books_drag_fuel else np.nan,
                     entry - float(s["arrival_time_s"][i]),
                     float(x[i] - s["entry_position_m"][i]),
                     bool(s["missed_exit"][i]),

@@ -188,6 +188,9 @@ class SimConfig:
     incidents: tuple[Incident, ...] = ()
     fleet: Fleet = field(default_factory=Fleet)
     record_trajectories: bool = False
+    #: book `fuel_drag_on_l` (the fuel with the drag fit whatever `fuel.drag_reduction` says), so
+    #: that one run gives both of a study's drag switches; off, trips carry NaN there
+    book_both_fuels: bool = False
 
     def model_of(self, vehicle_id: int, vehicle_class: int) -> Model:
         """The model one vehicle drives with: the run's, with its class's and its own overrides,

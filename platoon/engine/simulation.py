@@ -351,7 +351,8 @@ class Simulation(EntryMixin, BookingMixin):
                 s["pending_mps2"][mine] = a_eff[mine, None]
         rate, rate_drag = self._fuel_rates(nb, v, a_eff)
         s["fuel_l"] = s["fuel_l"] + rate * dt
-        s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
+        if self._books_drag_fuel:
+            s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
         s["delay_s"] = s["delay_s"] + delay_increment_s(v, m.road.free_speed_mps, dt)
         if self.config.record_trajectories:
             error = np.where(
