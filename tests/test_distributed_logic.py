@@ -26,7 +26,8 @@ def run_protocol(config: SimConfig) -> Simulation:
         snap.stamp_s = round(snap.stamp_s * 1e9) / 1e9  # as it travels: integer nanoseconds
         commands, _ = coordinator.decide(snap)
         for vid in snap.vehicle_id[snap.vehicle_class == VehicleClass.CAV].tolist():
-            agents.setdefault(vid, CavAgent.create(vid, config.model_of(vid, VehicleClass.CAV)))
+            if vid not in agents:
+                agents[vid] = CavAgent.create(vid, config.model_of(vid, VehicleClass.CAV))
         for command in commands:
             agents[command.vehicle_id].apply(command)
         reported = {}
@@ -62,7 +63,7 @@ def test_protocol_reproduces_the_embedded_engine_exactly() -> None:
         assert np.array_equal(a[name], b[name]), name
     for name in ("position_m", "speed_mps", "accel_mps2", "fuel_rate_lps"):
         assert np.array_equal(a[name], b[name]), name
-    assert np.array_equal(embedded.trips, distributed.trips)
+    assert embedded.trips.size > 0 and embedded.trips.tobytes() == distributed.trips.tobytes()
     assert np.any(a["role"] == 2)  # platoons did form
 
 
@@ -76,7 +77,7 @@ def test_protocol_reproduces_the_corridor_engine_exactly() -> None:
     assert a.size > 10_000 and a.size == b.size
     for name in a.dtype.names or ():
         assert np.array_equal(a[name], b[name], equal_nan=a[name].dtype.kind == "f"), name
-    assert np.array_equal(embedded.trips, distributed.trips)
+    assert embedded.trips.size > 0 and embedded.trips.tobytes() == distributed.trips.tobytes()
     assert embedded.lane_changes == distributed.lane_changes > 0
     assert np.any(a["role"] == 2) and np.any(a["lane"] < 0)  # platoons, and ramp vehicles
     assert distributed.collisions == 0

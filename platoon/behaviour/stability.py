@@ -14,6 +14,7 @@ sup over 0 < w < pi / dt of |G(e^{i w dt})| <= 1. Continuous time with lag only 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -72,6 +73,7 @@ def stable_time_gap_s(
     return hi
 
 
+@functools.lru_cache(maxsize=256)  # a model is a frozen value; the bound costs a bisection
 def stabilised(model: Model) -> tuple[Model, str | None]:
     """`model` with its controller's time gap raised to the string-stable bound of its
     drivetrain (models.md s5) if it is below it, and why; unchanged (None) otherwise. The
