@@ -1,5 +1,5 @@
-# Default scenario: 2 km of one lane; 80 s of arrivals at 1,800 veh/h (about 40 vehicles, half of
-# them CAVs, each CAV a node in its own process); a slowdown at 60 s sends a wave back through the
+# Default scenario: 2 km of one lane; 80 s of arrivals at 1,800 veh/h (30 vehicles with seed 1, 19
+# of them CAVs, each CAV a node in its own process); a slowdown at 60 s sends a wave back through the
 # platoons, which break and form again; everyone has left the road by the end.
 name: default
 description: Mixed single-lane traffic at 50 % CAV penetration with one slowdown.
