@@ -24,9 +24,12 @@ from rclpy.signals import (
     uninstall_signal_handlers,
 )
 
-from platoon.engine import SimConfig
+from platoon.engine import Overrides, SimConfig, announced
 from platoon.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ScenarioError, UsageError
 from platoon.scenario import load
+from platoon.types import VehicleClass
+from platoon_msgs_py.channels import VEHICLE_PARAMS
+from platoon_msgs_py.convert import InvalidMessageError
 from tools.cli import scenario_message
 
 #: Default time to wait for a node that should answer (a CAV's beacon, the coordinator's step).
@@ -52,6 +55,18 @@ def load_config(path: str) -> SimConfig:
         return load(path)
     except ScenarioError as exc:
         raise UsageError(scenario_message(path, exc)) from None
+
+
+def announced_overrides(node: Node, msg: Any, config: SimConfig) -> tuple[int, Overrides] | None:
+    """A CAV node's announced parameters (`/vehicle_<id>/params`) as overrides of its
+    scenario's model, or None for a bad message (logged)."""
+    try:
+        params = VEHICLE_PARAMS.from_msg(msg)
+    except InvalidMessageError as exc:
+        node.get_logger().warning(f"ignored bad vehicle parameters: {exc}")
+        return None
+    vid = params.vehicle_id
+    return vid, announced(config.model_of(vid, VehicleClass.CAV), params)
 
 
 def ros_arguments(argv: list[str] | None) -> list[str]:

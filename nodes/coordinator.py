@@ -18,10 +18,17 @@ from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[a
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from nodes.common import describe, ensure_loopback, load_config, ros_arguments, run_nodes
+from nodes.common import (
+    announced_overrides,
+    describe,
+    ensure_loopback,
+    load_config,
+    ros_arguments,
+    run_nodes,
+)
 from platoon.agents.coordinator import Coordinator
-from platoon.engine import SimConfig, announced, planned_cav_ids
-from platoon.types import FormationStep, VehicleClass
+from platoon.engine import SimConfig, planned_cav_ids
+from platoon.types import FormationStep
 from platoon_msgs_py.channels import (
     COMMAND,
     FORMATION_STEP,
@@ -80,14 +87,9 @@ class CoordinatorNode(Node):
 
     def _on_params(self, msg: Any) -> None:
         """A CAV node's announced parameters: its join rule uses its own time gap."""
-        try:
-            params = VEHICLE_PARAMS.from_msg(msg)
-        except InvalidMessageError as exc:
-            self.get_logger().warning(f"ignored bad vehicle parameters: {exc}")
-            return
-        vid = params.vehicle_id
-        model = self.config.model_of(vid, VehicleClass.CAV)
-        self.coordinator.set_overrides(vid, announced(model, params))
+        got = announced_overrides(self, msg, self.config)
+        if got is not None:
+            self.coordinator.set_overrides(*got)
 
     def _command_pub(self, vid: int) -> Any:
         pub = self._command_pubs.get(vid)

@@ -35,6 +35,7 @@ from rosgraph_msgs.msg import Clock
 from nodes.common import (
     DEFAULT_TIMEOUT_S,
     Mode,
+    announced_overrides,
     describe,
     ensure_loopback,
     load_config,
@@ -49,7 +50,7 @@ from platoon.agents.world import (
     sensings,
     snapshot,
 )
-from platoon.engine import ReportedState, SimConfig, Simulation, announced, planned_cav_ids
+from platoon.engine import ReportedState, SimConfig, Simulation, planned_cav_ids
 from platoon.errors import RunFailedError
 from platoon.metrics import moe
 from platoon.road.traffic import Neighbours
@@ -159,16 +160,10 @@ class WorldNode(Node):
 
     def _on_params(self, msg: Any) -> None:
         """A CAV node's announced parameters: its referee bounds, fuel and measures use them."""
-        try:
-            params = VEHICLE_PARAMS.from_msg(msg)
-        except InvalidMessageError as exc:
-            self.get_logger().warning(f"ignored bad vehicle parameters: {exc}")
-            return
-        vid = params.vehicle_id
-        if vid not in self.expected_cavs:
-            return
-        self.sim.set_overrides(vid, announced(self.config.model_of(vid, VehicleClass.CAV), params))
-        self._params.add(vid)
+        got = announced_overrides(self, msg, self.config)
+        if got is not None and got[0] in self.expected_cavs:
+            self.sim.set_overrides(*got)
+            self._params.add(got[0])
 
     # ---- outputs ------------------------------------------------------------------------------
     def _sensing_pub(self, vid: int) -> Any:
