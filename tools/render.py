@@ -266,20 +266,19 @@ def time_gap_per_row(run_dir: Path, frames: Frames, config: SimConfig | None) ->
     wanted = [t for t in reader.topics if of_topic(t) is VEHICLE_PARAMS]
     params = {}
     for channel, message in reader.messages(wanted):
-        msg = decode.deserialize(message.data, reader.msgtype(channel))
+        msg: Any = decode.deserialize(message.data, reader.msgtype(channel))
         params[int(msg.vehicle_id)] = VEHICLE_PARAMS.from_msg(msg, validate=False)
     base = config.model if config is not None else Model()
-    gaps: dict[tuple[int, int], float] = {}
-    keys = np.unique(np.stack((frames.vehicle_id, frames.vehicle_class)), axis=1)
-    for vid, cls in keys.T.tolist():
+    keys, row_key = np.unique(
+        np.stack((frames.vehicle_id, frames.vehicle_class)), axis=1, return_inverse=True
+    )
+    gaps = np.empty(keys.shape[1])
+    for k, (vid, cls) in enumerate(keys.T.tolist()):
         model = config.model_of(vid, cls) if config is not None else base
         if vid in params:
             model = announced(model, params[vid]).apply(model)
-        gaps[(vid, cls)] = model.controller.time_gap_s
-    out = np.full(frames.vehicle_id.size, base.controller.time_gap_s)
-    for (vid, cls), h in gaps.items():
-        out[(frames.vehicle_id == vid) & (frames.vehicle_class == cls)] = h
-    return out
+        gaps[k] = model.controller.time_gap_s
+    return np.asarray(gaps[row_key.reshape(-1)], dtype=np.float64)
 
 
 def _run_id(run_dir: Path) -> str:
@@ -413,7 +412,7 @@ def _log_series(
 def _log_events(rec: rr.RecordingStream, events: list[Event]) -> None:
     if not events:
         return
-    names = {EventKind.TAKEOVER: "takeover", EventKind.COLLISION: "collision"}
+    names: dict[int, str] = {EventKind.TAKEOVER: "takeover", EventKind.COLLISION: "collision"}
     text = [
         f"step {e.step}: {names[e.kind]} of vehicle {e.vehicle_id}"
         + (f": {e.detail}" if e.detail else "")

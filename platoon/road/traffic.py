@@ -15,7 +15,6 @@ from platoon.behaviour.guard import FAR_SPACING_M
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-BoolArray = NDArray[np.bool_]
 
 #: The engine's vehicle table: one array per column, all in (lane, position) order.
 Columns = dict[str, np.ndarray]
