@@ -441,6 +441,7 @@ class WorldNode(Node):
             "v2v_latency_ms": _percentiles(self._latency_ns),
             "simulated_s": simulated_s,
             "real_time_factor": simulated_s / wall if wall > 0 else None,
+            **self.sim.v2x_summary(),
         }
 
 

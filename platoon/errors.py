@@ -43,5 +43,10 @@ class RecordingError(UsageError):
     """A run directory or recording that cannot be read (missing, not an MCAP file)."""
 
 
+class SecurityError(UsageError):
+    """A key directory or file that cannot be used (missing, unreadable, not issued by the run's
+    authority, expired); a rejected message is counted by `platoon.security.verify`, not raised."""
+
+
 class RunFailedError(PlatoonError):
     """A run that started could not complete (a node failed); exit code 1."""

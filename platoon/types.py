@@ -40,6 +40,15 @@ class VehicleClass(IntEnum):
     CAV = 1  #: class 2: connected automated vehicle, may form and join platoons
 
 
+class LinkMode(IntEnum):
+    """What a CAV drives on (`platoon.behaviour.degradation`; wire values of the messages)."""
+
+    COOPERATIVE = 0  #: fresh V2V of the vehicle ahead, or none needed
+    RADAR = 1  #: V2V stale or lost: radar only, the radar time gap, not in a platoon
+    SAFE_STOP = 2  #: radar lost too: braking to a stop, hazard lights on
+    FALLBACK = 3  #: the platform's watchdog brakes it (its controller missed its deadline)
+
+
 class CommandKind(IntEnum):
     """Coordinator commands (wire values of PlatoonCommand.kind)."""
 
@@ -66,6 +75,7 @@ class Beacon:
     seq: int  #: per-sender sequence number, +1 per beacon
     stamp_s: float  #: sim time of the state, s
     step: int  #: sim step index of the state (lockstep key)
+    link_mode: LinkMode = LinkMode.COOPERATIVE  #: what it drives on; hazard lights from SAFE_STOP
 
 
 @dataclass(frozen=True)
@@ -90,6 +100,10 @@ class Sensing:
     on_road: bool = True  #: False once: the vehicle has left the road; its node may stop
     own_lane: int = 0  #: the vehicle's lane (as `Beacon.lane`), from its localisation
     speed_cap_mps: float = float("inf")  #: the world's lane-change layer caps the speed (inf: no)
+    #: the vehicle ahead is a live CAV that beaconed this step's state (lockstep: wait for it)
+    ahead_connected: bool = False
+    #: the platform's watchdog drives: take the own state from here, and beacon it, to hand back
+    fallback: bool = False
 
 
 @dataclass(frozen=True)
@@ -125,6 +139,11 @@ class EventKind(IntEnum):
     COLLISION = 2
     ENTER = 3
     EXIT = 4
+    RADAR = 5  #: a CAV's V2V link degraded: radar-only control, out of its platoon
+    COOPERATIVE = 6  #: it recovered: cooperative control again
+    SAFE_STOP = 7  #: its radar was lost too: a safe stop, hazard lights on
+    FALLBACK = 8  #: its controller missed the deadline: the platform's watchdog brakes it
+    HANDBACK = 9  #: its controller took over again from the watchdog's state
 
 
 @dataclass(frozen=True)
@@ -188,3 +207,4 @@ class WorldSnapshot:
     platoon_id: NDArray[np.int64] = field(default_factory=_empty_i)
     role: NDArray[np.int64] = field(default_factory=_empty_i)
     fuel_rate_lps: NDArray[np.float64] = field(default_factory=_empty_f)
+    link_mode: NDArray[np.int64] = field(default_factory=_empty_i)

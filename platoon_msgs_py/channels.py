@@ -27,6 +27,7 @@ from platoon.types import (
     CommandKind,
     EventKind,
     FormationStep,
+    LinkMode,
     PlatoonStatus,
     Role,
     Sensing,
@@ -164,11 +165,12 @@ def _column(of: Int | Float | Enum) -> Array:
 
 
 ROLE: Final = Enum(Role, prefix="ROLE_")
+LINK_MODE: Final = Enum(LinkMode, prefix="LINK_")
 
 # --- the table ------------------------------------------------------------------------------
 
 BEACONS: Final = Channel(
-    "/v2v/beacons",
+    "/vehicle_{id}/beacon",
     Message.define(
         "V2VBeacon",
         Beacon,
@@ -183,11 +185,13 @@ BEACONS: Final = Channel(
         role=ROLE,
         seq=U32,
         step=U64,
+        link_mode=LINK_MODE,
     ),
-    qos.LOCKSTEP,
+    qos.BEACON_LOCKSTEP,
     realtime_qos=qos.V2V,
 )
-"""Every CAV's V2V state, one absolute topic for the fleet."""
+"""A CAV's V2V state, on its own topic: a receiver subscribes to the vehicles it needs (the
+world and the recorder to all), so no CAV reads the fleet's beacons (N^2)."""
 
 _AHEAD: Final = Float(finite_if="valid")  # meaningless (and carried as is) when not valid
 
@@ -212,6 +216,8 @@ SENSING: Final = Channel(
         hold_speed_mps=F64,
         command_seq=U32,
         on_road=BOOL,
+        ahead_connected=BOOL,
+        fallback=BOOL,
     ),
     qos.LOCKSTEP,
     realtime_qos=qos.V2V,
@@ -270,6 +276,7 @@ WORLD_STATE: Final = Channel(
         platoon_id=_column(U32),
         role=_column(ROLE),
         fuel_rate_lps=_column(F64),
+        link_mode=_column(LINK_MODE),
     ),
     qos.WORLD_STATE,
 )

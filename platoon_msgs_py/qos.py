@@ -118,6 +118,9 @@ V2V: Final = Qos(10, reliable=False, transient_local=False)
 """V2V beacons / sensing over a lossy link: best effort, volatile, keep last 10."""
 LOCKSTEP: Final = Qos(LOCKSTEP_DEPTH)
 """V2V beacons / sensing in the lockstep simulation: reliable, transient local, keep last 1000."""
+BEACON_LOCKSTEP: Final = Qos(64)
+"""A CAV's beacons in lockstep: reliable, transient local, keep last 64, so a CAV that
+subscribes to a new vehicle ahead gets the beacons of its freshness window (at most 60 steps)."""
 COMMAND: Final = Qos(100)
 """Coordinator commands: reliable, transient local, keep last 100."""
 STATUS: Final = Qos(100)

@@ -9,6 +9,7 @@
     platoon study check [--samples E:1 ...]    a study sample embedded and distributed, compared
     platoon stability [--out docs] [--quick]   the string-stability suite, docs/string_stability.md
     platoon report                             docs/results.md from the studies' outputs
+    platoon keys --out DIR --vehicles 1-20     a run authority, keys and certificates (V2V)
 
 Bad input gets one line on stderr naming what is wrong and exit code 2, never a traceback: every
 subcommand's `main` is wrapped by `usage_errors`, the one place that prints `platoon: error:`.
@@ -50,6 +51,7 @@ NODE_COMMANDS = {
     "study": "studies.cli",
     "stability": "studies.string_stability",
     "report": "studies.report",
+    "keys": "tools.keys",
 }
 MODES = ("lockstep", "realtime", "embedded")
 VEHICLE_ID_MAX = 2**32 - 1  #: uint32 on the wire; 0 means "no vehicle"
@@ -95,6 +97,13 @@ class ArgumentParser(argparse.ArgumentParser):
 # ---- argument types ---------------------------------------------------------------------------
 def seconds(lo: float, hi: float) -> Callable[[str], float]:
     """An argparse type: a finite duration in [lo, hi] s (refuses inf, nan, 1e-9 ...)."""
+    return number(lo, hi, "a duration of {lo:g} to {hi:g} s")
+
+
+def number(
+    lo: float, hi: float, what: str = "a number of {lo:g} to {hi:g}"
+) -> Callable[[str], float]:
+    """An argparse type: a finite number in [lo, hi]; `what` says it in the error."""
 
     def parse(text: str) -> float:
         try:
@@ -103,7 +112,7 @@ def seconds(lo: float, hi: float) -> Callable[[str], float]:
             value = math.nan
         if not lo <= value <= hi:
             raise argparse.ArgumentTypeError(
-                f"must be a duration of {lo:g} to {hi:g} s, got {text[:40]!r}"
+                f"must be {what.format(lo=lo, hi=hi)}, got {text[:40]!r}"
             )
         return value
 
@@ -164,7 +173,6 @@ def run_arguments(argv: list[str]) -> argparse.Namespace:
     not_for: dict[str, tuple[str, ...]] = {
         "--timeout-s": ("embedded",),  # no node to wait for
         "--cavs-per-process": ("embedded",),  # no CAV processes
-        "--v2v-delay-s": ("embedded", "lockstep"),  # V2V delays are real-time only
     }
     for flag, modes in not_for.items():
         if getattr(args, flag[2:].replace("-", "_")) is not None and args.mode in modes:
@@ -173,7 +181,6 @@ def run_arguments(argv: list[str]) -> argparse.Namespace:
     args.timeout_s = 10.0 if args.timeout_s is None else args.timeout_s
     args.packing_given = args.cavs_per_process is not None
     args.cavs_per_process = args.cavs_per_process or 1
-    args.v2v_delay_s = args.v2v_delay_s or 0.0
     args.out = check_out_dir(args.out)
     return args
 
@@ -195,6 +202,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         document = dict(_scenario_document(args.scenario, read, parse))
         if args.seed is not None:
             document["seed"] = args.seed
+        channel = {
+            key: value
+            for key, value in (
+                ("latency_s", args.v2v_delay_s),
+                ("loss", args.v2v_loss),
+                ("rate_hz", args.v2v_rate_hz),
+            )
+            if value is not None
+        }
+        if channel:
+            given = document.get("channel")
+            document["channel"] = {**(given if isinstance(given, dict) else {}), **channel}
         notes: list[str] = []
         if args.duration_s is not None:
             document["duration_s"] = args.duration_s
@@ -229,7 +248,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         cavs_per_process=args.cavs_per_process,
         timeout_s=args.timeout_s,
         render=not args.no_render,
-        v2v_delay_s=args.v2v_delay_s,
     )
     final, summary = execute(request)
     print(report(final, summary))
@@ -310,7 +328,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--v2v-delay-s",
         type=seconds(0.0, 10.0),
-        help="realtime: injected delay of the V2V beacons every CAV receives, s",
+        help="V2V latency of every beacon, s (sets channel.latency_s)",
+    )
+    run.add_argument(
+        "--v2v-loss",
+        type=number(0.0, 1.0, "a probability of 0 to 1"),
+        metavar="P",
+        help="V2V Bernoulli drop probability, 0..1 (sets channel.loss)",
+    )
+    run.add_argument(
+        "--v2v-rate-hz",
+        type=number(1.0, 10.0, "a rate of 1 to 10 Hz"),
+        metavar="F",
+        help="V2V beacons per second, 1..10 (sets channel.rate_hz)",
     )
     run.add_argument("--no-render", action="store_true", help="skip the Rerun .rrd")
     run.add_argument(

@@ -39,7 +39,6 @@ class RunRequest:
     cavs_per_process: int = 1
     timeout_s: float = 10.0
     render: bool = True
-    v2v_delay_s: float = 0.0  #: real time: injected delay of the V2V beacons each CAV receives
 
 
 def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
@@ -120,6 +119,7 @@ def _engine_summary(sim: Simulation, wall: float) -> dict[str, Any]:
         "simulated_s": simulated_s,
         "real_time_factor": simulated_s / wall if wall > 0 else None,
         "vehicle_updates_per_s": result.vehicle_updates / wall if wall > 0 else None,
+        **sim.v2x_summary(),
     }
 
 
@@ -206,7 +206,6 @@ def _distributed(
             raise RunFailedError(f"the world did not start: {launch.reason(world)}")
         ids = planned_cav_ids(config)
         per = max(1, request.cavs_per_process)
-        ros_args = ["--ros-args", "-p", f"v2v_delay_s:={request.v2v_delay_s}"]
         for k in range(0, len(ids), per):
             group = [str(v) for v in ids[k : k + per]]
             launch.start(
@@ -219,7 +218,6 @@ def _distributed(
                     *group,
                     *mode,
                     "--exit-when-done",
-                    *ros_args,
                 ],
                 essential=False,
             )

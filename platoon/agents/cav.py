@@ -1,20 +1,33 @@
-"""One CAV's on-board logic, as its node runs it: commands in, sensing in, beacon out.
+"""One CAV's on-board logic, as its node runs it: commands, radar and V2V in, beacon out.
 
-The decision is `MotionPlanner.accel` on arrays of one, so a CAV node and the embedded engines
-compute bit-identical motion from the same inputs. Lanes are the world's tactical layer (MOBIL
-in a corridor): the CAV takes its lane and any speed cap of that layer from its sensing.
+The decisions are `perceive` (which beacon of the vehicle ahead has arrived through the
+channel, else the radar; the link mode) and `MotionPlanner.accel`, on arrays of one, so a CAV
+node and the embedded engine compute bit-identical motion from the same inputs. Lanes are the
+world's tactical layer (MOBIL in a corridor): the CAV takes its lane and any speed cap of that
+layer from its sensing.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from platoon.behaviour.degradation import Candidates, perceive, radar_model
 from platoon.behaviour.guard import FAR_SPACING_M
 from platoon.behaviour.planner import FleetPlanner, integrate
+from platoon.comms.channel import Channel, V2vCounts
+from platoon.engine.config import V2x
 from platoon.model.params import Model
-from platoon.types import Beacon, Command, CommandKind, Role, Sensing, controlled_mask
+from platoon.types import (
+    Beacon,
+    Command,
+    CommandKind,
+    LinkMode,
+    Role,
+    Sensing,
+    controlled_mask,
+)
 
 
 @dataclass
@@ -38,13 +51,46 @@ class CavAgent:
     actuator_mps2: float = 0.0  #: the acceleration its drivetrain realised over the last step
     #: commands not yet acting (the drivetrain's pure delay), oldest first
     pending_mps2: tuple[float, ...] = ()
+    v2x: V2x = field(default_factory=V2x)
+    seed: int = 1  #: the run's: the channel's and the radar's draws
+    link_mode: LinkMode = LinkMode.COOPERATIVE
+    fresh_since: int = -1  #: step from which the V2V data have been fresh (recovering)
+    burst_bits: int = 0  #: the receiver's Gilbert-Elliott history (`Channel.advance_burst`)
+    v2v: V2vCounts = field(default_factory=V2vCounts)
+    #: beacons received, by sender and step (the freshness window of them)
+    held: dict[int, dict[int, Beacon]] = field(default_factory=dict)
+    own_position_m: dict[int, float] = field(default_factory=dict)  #: by step, the window
 
     @classmethod
-    def create(cls, vehicle_id: int, model: Model) -> CavAgent:
+    def create(
+        cls, vehicle_id: int, model: Model, v2x: V2x | None = None, seed: int = 1
+    ) -> CavAgent:
         """A CAV not yet on the road."""
-        planner = FleetPlanner([model])
+        v2x = v2x or V2x()
+        planner = FleetPlanner([model, radar_model(model, v2x.degradation)])
         pending = (0.0,) * planner.max_delay_steps
-        return cls(vehicle_id=vehicle_id, model=model, planner=planner, pending_mps2=pending)
+        return cls(
+            vehicle_id=vehicle_id,
+            model=model,
+            planner=planner,
+            pending_mps2=pending,
+            v2x=v2x,
+            seed=seed,
+        )
+
+    @property
+    def window_steps(self) -> int:
+        """Steps of beacons that can still be fresh."""
+        return self.v2x.degradation.window_steps(self.model.step_s)
+
+    def receive(self, beacon: Beacon) -> None:
+        """Keep a beacon (of a vehicle this CAV may need; hellos are not states)."""
+        if beacon.seq > 0 and beacon.vehicle_id != self.vehicle_id:
+            self.held.setdefault(beacon.vehicle_id, {})[beacon.step] = beacon
+
+    def holds(self, vehicle_id: int, step: int) -> bool:
+        """Lockstep: the beacon of `vehicle_id` for `step` has arrived."""
+        return step in self.held.get(vehicle_id, {})
 
     def apply(self, command: Command) -> None:
         """Take a coordinator command (in seq order; an old or repeated one is ignored)."""
@@ -65,8 +111,12 @@ class CavAgent:
             self.lane = command.target_lane
 
     def ready_for(self, sensing: Sensing) -> bool:
-        """Lockstep: every command the world says was sent for this step has been applied."""
-        return self.commands_applied >= sensing.command_seq
+        """Lockstep: every command the world says was sent for this step has been applied, and
+        the beacon of a connected vehicle ahead for this step has arrived (whether the channel
+        delivers it is this CAV's own draw; it must hold it to know)."""
+        return self.commands_applied >= sensing.command_seq and (
+            not sensing.ahead_connected or self.holds(sensing.ahead_id, sensing.step)
+        )
 
     def spawn(self, sensing: Sensing) -> None:
         """Take the entry state the world gives in the first sensing."""
@@ -75,12 +125,18 @@ class CavAgent:
             self.spawned = True
 
     def step(
-        self, sensing: Sensing, spacing_m: float | None = None, now_s: float | None = None
+        self,
+        sensing: Sensing,
+        spacing_m: float | None = None,
+        now_s: float | None = None,
+        v2v: Beacon | None = None,
     ) -> Beacon:
         """Decide and move one step; the beacon of the state one step later.
 
-        Lockstep: the step is the sensing's. Real time: `now_s` is the vehicle's clock at the
-        start of the step and `spacing_m` its own estimate of the spacing (from fresher data).
+        Lockstep: the step is the sensing's, the beacons are those held (`receive`). Real time:
+        `now_s` is the vehicle's clock at the start of the step, `spacing_m` its radar's
+        spacing moved on to now, `v2v` the newest beacon of the vehicle ahead its radio let
+        through (`RealtimeRadio`).
         """
         self.spawn(sensing)
         road = self.model.road
@@ -91,26 +147,35 @@ class CavAgent:
             spacing, ahead_v, ahead_a = FAR_SPACING_M, self.speed_mps, 0.0
         self.lane = sensing.own_lane  # the world's lane-change layer moved it (localisation)
         controlled = controlled_mask(np.array([self.role], np.int64))
+        group = np.zeros(1, np.int64)
+        hold = sensing.hold_speed_mps if sensing.hold else np.inf
+        spacing, ahead_v, ahead_a, radar = self._perceive(
+            sensing, spacing, ahead_v, ahead_a, None if now_s is None else (now_s, v2v)
+        )
+        if radar:
+            controlled[0], group[0] = True, 1
+        if self.link_mode >= LinkMode.SAFE_STOP:
+            hold = 0.0
         cap = self.catchup_speed_mps if self.role is Role.JOINING else road.free_speed_mps
         cap = min(cap, sensing.speed_cap_mps)  # a vehicle drifting back to find a gap to its exit
         ideal = self.planner.ideal
         actuator = np.array([self.actuator_mps2])
         pending = np.array([self.pending_mps2]).reshape(1, len(self.pending_mps2))
         plan = self.planner.accel(
-            np.zeros(1, np.int64),
+            group,
             np.array([self.speed_mps]),
             np.array([spacing]),
             np.array([ahead_v]),
             np.array([ahead_a]),
             controlled,
             np.array([cap]),
-            np.array([sensing.hold_speed_mps if sensing.hold else np.inf]),
+            np.array([hold]),
             None if ideal else actuator,
             None if ideal else pending,
         )
         accel = plan.accel_mps2
         if not ideal:  # the drivetrain, exactly as the engine runs it
-            accel = self.planner.actuate(np.zeros(1, np.int64), accel, actuator, pending)
+            accel = self.planner.actuate(group, accel, actuator, pending)
             self.actuator_mps2, self.pending_mps2 = float(accel[0]), tuple(pending[0].tolist())
         x, v, a = integrate(
             np.array([self.position_m]),
@@ -119,9 +184,117 @@ class CavAgent:
             self.model.step_s,
         )
         self.position_m, self.speed_mps, self.accel_mps2 = float(x[0]), float(v[0]), float(a[0])
+        self.own_position_m[sensing.step + 1] = self.position_m
+        self._forget(sensing.step + 1)
         self.seq += 1
         start_s = sensing.step * self.model.step_s if now_s is None else now_s
         return self.beacon(sensing.step + 1, start_s + self.model.step_s)
+
+    def _perceive(
+        self,
+        sensing: Sensing,
+        spacing_m: float,
+        ahead_v: float,
+        ahead_a: float,
+        realtime: tuple[float, Beacon | None] | None,
+    ) -> tuple[float, float, float, bool]:
+        """`perceive` on this one vehicle: (spacing, speed and accel ahead, radar-only law).
+
+        Lockstep: the channel decides among the held beacons of the window, in steps, as in
+        the engine. Real time: the radio has already applied it; the one beacon given is fresh
+        if at most `fresh_s` old on the clock, and the steps are this CAV's control ticks.
+        """
+        v2x, dt, w = self.v2x, self.model.step_s, self.window_steps
+        sender = sensing.ahead_id if sensing.ahead_connected else 0
+        channel, step = v2x.channel, sensing.step
+        found: dict[int, Beacon] = self.held.get(sender, {})
+        if realtime is not None:
+            now_s, newest = realtime
+            channel, step, w = Channel(), self.seq, 1  # the radio applied the channel
+            fresh = newest is not None and now_s - newest.stamp_s <= v2x.degradation.fresh_s
+            found = {step: newest} if fresh and newest is not None else {}
+        cand = Candidates(
+            np.zeros((1, w), bool),
+            np.zeros((1, w)),
+            np.zeros((1, w)),
+            np.zeros((1, w)),
+            np.full((1, w), np.inf),
+        )
+        for age in range(w):
+            b = found.get(step - age) if sender > 0 else None
+            if b is None:
+                continue
+            cand.present[0, age] = True
+            cand.position_m[0, age], cand.speed_mps[0, age] = b.position_m, b.speed_mps
+            cand.accel_mps2[0, age] = b.accel_mps2
+            own = self.own_position_m.get(step - age) if realtime is None else b.position_m
+            if own is not None:
+                cand.distance_m[0, age] = abs(b.position_m - own)
+        me = np.array([self.vehicle_id], np.int64)
+        bad = channel.advance_burst(self.seed, me, step, np.array([self.burst_bits], np.int64))
+        self.burst_bits = int(bad[0])
+        p = perceive(
+            channel,
+            v2x.radar,
+            v2x.degradation,
+            self.seed,
+            step,
+            dt,
+            me,
+            np.array([sender], np.int64),
+            np.array([sender > 0 and (realtime is not None or cand.present[0, 0])]),
+            cand,
+            bad,
+            np.array([int(self.link_mode)], np.int64),
+            np.array([self.fresh_since], np.int64),
+            np.array([self.position_m]),
+            np.array([spacing_m]),
+            np.array([ahead_v]),
+            np.array([ahead_a]),
+        )
+        if self.link_mode < LinkMode.SAFE_STOP:
+            self.link_mode = LinkMode(int(p.mode[0]))
+        self.fresh_since = int(p.fresh_since[0])
+        if realtime is None:  # real time: the radio books what arrives
+            self.v2v.add(p.sent, p.delivered, p.used_age[p.used_age >= 0])
+        elif p.used_age[0] >= 0 and realtime[1] is not None:
+            age_steps = round((realtime[0] - realtime[1].stamp_s) / dt)
+            self.v2v.add(0, 0, np.array([max(age_steps, 0)], np.int64))
+        return (
+            float(p.spacing_m[0]),
+            float(p.ahead_speed_mps[0]),
+            float(p.ahead_accel_mps2[0]),
+            bool(p.radar_control[0]),
+        )
+
+    def stop_safely(self, radar_lost: bool) -> None:
+        """Real time: the radar (the sensing) is lost: a safe stop; back: radar-only control,
+        recovering from there."""
+        if radar_lost and self.link_mode < LinkMode.SAFE_STOP:
+            self.link_mode = LinkMode.SAFE_STOP
+        elif not radar_lost and self.link_mode is LinkMode.SAFE_STOP:
+            self.link_mode, self.fresh_since = LinkMode.RADAR, -1
+
+    def adopt(self, sensing: Sensing) -> Beacon:
+        """The platform's watchdog drives: take its state (continuous, never a jump) and beacon
+        it, so the world can hand control back; the drivetrain starts from rest."""
+        self.spawn(sensing)
+        self.position_m, self.speed_mps = sensing.own_position_m, sensing.own_speed_mps
+        self.accel_mps2 = 0.0
+        self.actuator_mps2, self.pending_mps2 = 0.0, (0.0,) * len(self.pending_mps2)
+        self.link_mode, self.fresh_since = LinkMode.RADAR, -1
+        self.lane = sensing.own_lane
+        self.seq += 1
+        return self.beacon(sensing.step, sensing.stamp_s)
+
+    def _forget(self, step: int) -> None:
+        """Drop what has left the freshness window."""
+        oldest = step - self.window_steps
+        for by_step in self.held.values():
+            for old in [s for s in by_step if s <= oldest]:
+                del by_step[old]
+        for old in [s for s in self.own_position_m if s <= oldest]:
+            del self.own_position_m[old]
 
     def beacon(self, step: int, stamp_s: float) -> Beacon:
         """The V2V beacon of the current state."""
@@ -138,4 +311,5 @@ class CavAgent:
             seq=self.seq,
             stamp_s=stamp_s,
             step=step,
+            link_mode=self.link_mode,
         )

@@ -19,7 +19,15 @@ from platoon.behaviour.guard import FAR_SPACING_M
 from platoon.engine.config import Fleet, Overrides, SimConfig
 from platoon.engine.simulation import Simulation
 from platoon.model.params import Model
-from platoon.types import Command, CommandKind, PlatoonStatus, Role, VehicleClass, WorldSnapshot
+from platoon.types import (
+    Command,
+    CommandKind,
+    LinkMode,
+    PlatoonStatus,
+    Role,
+    VehicleClass,
+    WorldSnapshot,
+)
 
 _KIND_OF_ROLE = {
     Role.LEADER: CommandKind.LEAD,
@@ -117,6 +125,12 @@ class Coordinator:
         target = np.zeros(len(ids), np.int64)
         x, v, lane = world.position_m, world.speed_mps, world.lane
         gaps = self._time_gaps(ids, world.vehicle_class.tolist())
+        # a degraded CAV splits off and joins no one (its link mode, from its beacon)
+        linked = (
+            world.link_mode == LinkMode.COOPERATIVE
+            if world.link_mode.size == len(ids)
+            else np.ones(len(ids), bool)
+        )
         order: list[NDArray[np.int64]] = []  # each platooning lane, front first
         for ln in self.lanes:
             idx = np.flatnonzero(lane == ln)
@@ -147,6 +161,7 @@ class Coordinator:
                 ahead_v,
                 m,
                 None if gaps is None else gaps[idx],
+                linked[idx],
             )
             self.next_platoon_id = state.next_platoon_id
             role[idx], pid[idx] = state.role, state.platoon_id

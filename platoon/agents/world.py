@@ -42,13 +42,25 @@ def snapshot(sim: Simulation) -> WorldSnapshot:
         platoon_id=vehicles["platoon_id"],
         role=vehicles["role"],
         fuel_rate_lps=np.zeros(n),
+        link_mode=vehicles["link_mode"],
     )
 
 
-def sensings(sim: Simulation, view: Neighbours, command_seq: Mapping[int, int]) -> list[Sensing]:
-    """The sensing of every CAV on the road for this step (in the snapshot's order)."""
+def sensings(
+    sim: Simulation,
+    view: Neighbours,
+    command_seq: Mapping[int, int],
+    fallback: frozenset[int] = frozenset(),
+) -> list[Sensing]:
+    """The sensing of every CAV on the road for this step (in the snapshot's order): its radar
+    reading (`platoon.comms.radar`, the seeded noise the engine draws too), whether the vehicle
+    ahead is connected, its localisation; `fallback`: the CAVs the platform's watchdog drives."""
     vehicles = sim.vehicles
     ids, cls = vehicles["vehicle_id"], vehicles["vehicle_class"]
+    spacing, ahead_v = sim.config.v2x.radar.reading(
+        sim.config.seed, ids, sim.step_index, view.spacing_m, view.ahead_speed_mps
+    )
+    connected = sim.connected_ahead(view)
     ahead, hold, cap, lane = (
         view.leader,
         view.hold_speed_mps,
@@ -57,7 +69,7 @@ def sensings(sim: Simulation, view: Neighbours, command_seq: Mapping[int, int]) 
     )
     wall = (ahead < 0) & (view.spacing_m < FAR_SPACING_M)  # an acceleration lane's end
     valid = (ahead >= 0) | wall
-    gap = np.where(wall, view.spacing_m, view.gap_m)
+    gap = np.where(wall, spacing, view.gap_m + (spacing - view.spacing_m))
     out = []
     for i in np.flatnonzero(cls == VehicleClass.CAV).tolist():
         vid = int(ids[i])
@@ -69,8 +81,8 @@ def sensings(sim: Simulation, view: Neighbours, command_seq: Mapping[int, int]) 
                 valid=seen,
                 ahead_id=int(ids[ahead[i]]) if ahead[i] >= 0 else 0,
                 gap_m=float(gap[i]) if seen else 0.0,
-                spacing_m=float(view.spacing_m[i]) if seen else 0.0,
-                ahead_speed_mps=float(view.ahead_speed_mps[i]) if seen else 0.0,
+                spacing_m=float(spacing[i]) if seen else 0.0,
+                ahead_speed_mps=float(ahead_v[i]) if seen else 0.0,
                 ahead_accel_mps2=float(view.ahead_accel_mps2[i]) if seen else 0.0,
                 stamp_s=sim.time_s,
                 step=sim.step_index,
@@ -81,6 +93,8 @@ def sensings(sim: Simulation, view: Neighbours, command_seq: Mapping[int, int]) 
                 command_seq=command_seq.get(vid, 0),
                 own_lane=int(lane[i]),
                 speed_cap_mps=float(cap[i]),
+                ahead_connected=bool(connected[i]),
+                fallback=vid in fallback,
             )
         )
     return out

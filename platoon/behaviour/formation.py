@@ -10,8 +10,10 @@ coordinator node apply the same rules. Rules, all parameters in `Platooning`:
   spacing it is a follower; after `catchup_max_s` it leads a new platoon of its own and waits as
   long again before it tries to join once more;
 - a member whose vehicle ahead is no longer of its platoon (the leader left the road, a car cut in)
-  splits off: it and the members behind it keep the old id if the old platoon has lost its leader,
-  else they take a new id, with the split-off member as leader.
+  or whose V2V link to it has degraded (`linked`, `platoon.behaviour.degradation`) splits off:
+  it and the members behind it keep the old id if the old platoon has lost its leader, else they
+  take a new id, with the split-off member as leader; a degraded CAV joins no one until its
+  link has recovered.
 """
 
 from __future__ import annotations
@@ -111,10 +113,12 @@ def update_formation(
     ahead_speed_mps: FloatArray,
     model: Model,
     time_gap_s: FloatArray | None = None,
+    linked: BoolArray | None = None,
 ) -> None:
     """Apply the formation rules once; `ahead[i]` is the index of the vehicle ahead or -1
     (`spacing_m` and `ahead_speed_mps` then FAR_SPACING_M and the own speed); `time_gap_s` is
-    each vehicle's h_des where the fleet is heterogeneous (else the model's)."""
+    each vehicle's h_des where the fleet is heterogeneous (else the model's); `linked` marks
+    the CAVs in cooperative link mode (None: all)."""
     rules = model.platooning
     h = model.controller.time_gap_s if time_gap_s is None else time_gap_s
     # Eq 11 of every CAV (inf for the others), as the join rule reads it.
@@ -125,9 +129,10 @@ def update_formation(
     has_ahead = ahead >= 0
     ahead_pid = np.where(has_ahead, pid[np.maximum(ahead, 0)], -1)
     member = controlled_mask(role)
+    unlinked = np.zeros(role.size, bool) if linked is None else ~linked
 
-    # Splits: members whose vehicle ahead is not of their platoon.
-    for i in np.flatnonzero(member & (ahead_pid != pid)):
+    # Splits: members whose vehicle ahead is not of their platoon, or whose link degraded.
+    for i in np.flatnonzero(member & ((ahead_pid != pid) | unlinked)):
         old = pid[i]
         if role[i] == Role.JOINING:  # the target left: give up, lead alone
             role[i], pid[i] = Role.LEADER, state.new_platoon()
@@ -159,6 +164,7 @@ def update_formation(
     j_all = np.maximum(ahead, 0)
     may_join = (
         (fresh | alone)
+        & ~unlinked
         & has_ahead
         & is_cav[j_all]
         & (role[j_all] != Role.NONE)

@@ -14,6 +14,7 @@ from platoon.engine.config import (
     Overrides,
     PlatoonPolicy,
     SimConfig,
+    V2x,
     announced,
     single_lane,
 )
@@ -33,6 +34,7 @@ __all__ = [
     "Result",
     "SimConfig",
     "Simulation",
+    "V2x",
     "announced",
     "planned_cav_ids",
     "single_lane",

@@ -87,6 +87,7 @@ class ReportedState:
     accel_mps2: float
     role: int
     platoon_id: int
+    link_mode: int = 0  #: `platoon.behaviour.degradation.LinkMode`
 
 
 def apply_reported(
@@ -97,9 +98,10 @@ def apply_reported(
     accel_mps2: FloatArray,
     role: IntArray,
     platoon_id: IntArray,
+    link_mode: IntArray,
 ) -> None:
     """Give the vehicles in `reported` (the CAVs of a distributed run, by id) the end-of-step
-    state, role and platoon they report, in place."""
+    state, role, platoon and link mode they report, in place."""
     for i, vid in enumerate(vehicle_id.tolist()):
         state = reported.get(vid)
         if state is not None:
@@ -109,6 +111,7 @@ def apply_reported(
                 state.accel_mps2,
             )
             role[i], platoon_id[i] = state.role, state.platoon_id
+            link_mode[i] = state.link_mode
 
 
 class BookingMixin:

@@ -12,8 +12,11 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from types import MappingProxyType
 
+from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange.base import LaneChange
 from platoon.behaviour.stability import stabilised
+from platoon.comms.channel import Channel
+from platoon.comms.radar import Radar
 from platoon.model.params import Model
 from platoon.road.corridor import END, START, Corridor, OdFlow
 from platoon.types import VehicleClass, VehicleParams
@@ -172,6 +175,15 @@ class Fleet:
 
 
 @dataclass(frozen=True)
+class V2x:
+    """The radio, the radar and the degradation ladder of every CAV (defaults: perfect)."""
+
+    channel: Channel = field(default_factory=Channel)
+    radar: Radar = field(default_factory=Radar)
+    degradation: Degradation = field(default_factory=Degradation)
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """A complete run on any road."""
 
@@ -187,6 +199,7 @@ class SimConfig:
     lane_change: LaneChange = field(default_factory=LaneChange)
     incidents: tuple[Incident, ...] = ()
     fleet: Fleet = field(default_factory=Fleet)
+    v2x: V2x = field(default_factory=V2x)
     record_trajectories: bool = False
     #: book `fuel_drag_on_l` (the fuel with the drag fit whatever `fuel.drag_reduction` says), so
     #: that one run gives both of a study's drag switches; off, trips carry NaN there
@@ -223,6 +236,7 @@ def single_lane(
     seed: int = 1,
     fleet: Fleet | None = None,
     record_trajectories: bool = False,
+    v2x: V2x | None = None,
 ) -> SimConfig:
     """One lane of `road_length_m`, no ramps, one flow from start to end; platoons form on the
     lane (up to the model's `max_size`) and are not cut at link ends."""
@@ -240,5 +254,6 @@ def single_lane(
         policy=PlatoonPolicy(LanePolicy.ALL, model.platooning.max_size, per_link=False),
         incidents=incidents,
         fleet=fleet or Fleet(),
+        v2x=v2x or V2x(),
         record_trajectories=record_trajectories,
     )

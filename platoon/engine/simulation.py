@@ -30,8 +30,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from platoon.behaviour.controller import spacing_error_m
-from platoon.behaviour.formation import FormationState, update_formation
-from platoon.behaviour.guard import FAR_SPACING_M
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneContext
 from platoon.behaviour.planner import FleetPlanner, integrate
@@ -39,6 +37,8 @@ from platoon.behaviour.stability import stabilised
 from platoon.engine.booking import BookingMixin, ReportedState, Result, TripRow, apply_reported
 from platoon.engine.config import UNLIMITED, Overrides, SimConfig
 from platoon.engine.entry import EntryMixin
+from platoon.engine.platoons import FormationMixin
+from platoon.engine.v2v import V2vMixin
 from platoon.model.actuation import virtual_state
 from platoon.model.fuel import (
     delay_increment_s,
@@ -46,7 +46,7 @@ from platoon.model.fuel import (
 from platoon.model.params import Model
 from platoon.road.demand import Arrivals, draw_arrivals
 from platoon.road.traffic import Columns, Neighbours, neighbours
-from platoon.types import Role, VehicleClass, controlled_mask
+from platoon.types import LinkMode, Role, VehicleClass, controlled_mask
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -66,7 +66,7 @@ def planned_cav_ids(config: SimConfig) -> list[int]:
     return [i + 1 for i in np.flatnonzero(arrivals.vehicle_class == VehicleClass.CAV).tolist()]
 
 
-class Simulation(EntryMixin, BookingMixin):
+class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
     """A run on a corridor; `step()` advances one fixed step, `run()` to the end."""
 
     _FLOATS = (
@@ -95,6 +95,9 @@ class Simulation(EntryMixin, BookingMixin):
         "role",
         "platoon_id",
         "group",  #: the vehicle's type: index into the planners (heterogeneous fleets)
+        "link_mode",  #: a CAV's `LinkMode` (cooperative, radar-only, ...)
+        "fresh_since",  #: step from which a degraded CAV's V2V data have been fresh, else -1
+        "burst_bits",  #: a CAV's Gilbert-Elliott history: bit d = bad state d steps ago
     )
     _BOOLS = ("missed_exit", "in_contact")
 
@@ -151,6 +154,7 @@ class Simulation(EntryMixin, BookingMixin):
         self._incident_vehicle: dict[int, int] = {}
         self._trips: list[TripRow] = []
         self._trajectory_chunks: list[NDArray[np.void]] = []
+        self._init_v2v()
 
     # ---- state access -------------------------------------------------------------------------
     @property
@@ -302,20 +306,38 @@ class Simulation(EntryMixin, BookingMixin):
 
     def plan(self, nb: Neighbours) -> FloatArray:
         """Every vehicle's constrained acceleration: humans and leaders by RPA, members and
-        joiners by the controller (joiners capped at the catch-up speed)."""
+        joiners by the controller (joiners capped at the catch-up speed), CAVs on what they
+        perceive (V2V or radar) and degraded ones by the radar-only law."""
         s, m = self._v, self.model
-        role = s["role"]
+        role, group = s["role"], s["group"]
         cap = np.where(role == Role.JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
         cap = np.minimum(cap, s["seek_cap_mps"])
+        spacing, ahead_v, ahead_a = nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2
+        controlled, hold = controlled_mask(role), nb.hold_speed_mps
+        seen = self.perceive_cavs(nb)
+        if seen is not None:
+            rows, p = seen
+            spacing, ahead_v, ahead_a = spacing.copy(), ahead_v.copy(), ahead_a.copy()
+            spacing[rows], ahead_v[rows] = p.spacing_m, p.ahead_speed_mps
+            ahead_a[rows] = p.ahead_accel_mps2
+            radar = rows[p.radar_control]
+            if radar.size:
+                group, controlled = group.copy(), controlled.copy()
+                group[radar] = [self.radar_group(g) for g in group[radar].tolist()]
+                controlled[radar] = True
+        stopping = np.flatnonzero(s["link_mode"] >= LinkMode.SAFE_STOP)
+        if stopping.size:  # a safe stop, or the platform's watchdog: brake to a stop
+            hold = np.full(role.size, np.inf) if hold is None else hold.copy()
+            hold[stopping] = 0.0
         return self.planner.accel(
-            s["group"],
+            group,
             s["speed_mps"],
-            nb.spacing_m,
-            nb.ahead_speed_mps,
-            nb.ahead_accel_mps2,
-            controlled_mask(role),
+            spacing,
+            ahead_v,
+            ahead_a,
+            controlled,
             cap,
-            nb.hold_speed_mps,
+            hold,
             None if self.planner.ideal else s["actuator_mps2"],
             None if self.planner.ideal else s["pending_mps2"],
         ).accel_mps2
@@ -342,9 +364,18 @@ class Simulation(EntryMixin, BookingMixin):
             s["actuator_mps2"] = accel_mps2
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
         if reported:
+            before = s["link_mode"].copy()
             apply_reported(
-                reported, s["vehicle_id"], x_new, v_new, a_eff, s["role"], s["platoon_id"]
+                reported,
+                s["vehicle_id"],
+                x_new,
+                v_new,
+                a_eff,
+                s["role"],
+                s["platoon_id"],
+                s["link_mode"],
             )
+            self._book_link_changes(s["vehicle_id"], before, s["link_mode"])
             if not self.planner.ideal:  # a CAV's drivetrain state, as far as its beacon says
                 mine = np.isin(s["vehicle_id"], list(reported))
                 s["actuator_mps2"][mine] = a_eff[mine]
@@ -364,6 +395,7 @@ class Simulation(EntryMixin, BookingMixin):
             )
             self._record(now, a_eff, nb.gap_m, error, rate)
         s["position_m"], s["speed_mps"], s["accel_mps2"] = x_new, v_new, a_eff
+        self._record_beacons(x_new, v_new, a_eff)
         self._vehicle_updates += x.size
         self.step_index += 1
         self._leave()
@@ -419,54 +451,6 @@ class Simulation(EntryMixin, BookingMixin):
                 self._incident_vehicle[k] = int(ids[past[0]]) if past.size else -1
             hold[ids == self._incident_vehicle[k]] = incident.speed_mps
         return hold
-
-    # ---- platoons -----------------------------------------------------------------------------
-    def form_platoons(self, nb: Neighbours) -> None:
-        """`update_formation` on each platooning lane, front first; in per-link mode the vehicle
-        ahead on another link does not count, so a platoon never spans a link end."""
-        now = self.time_s
-        if not self.platoon_lanes:
-            return
-        s, m = self._v, self.model
-        lane, x, v = s["lane"], s["position_m"], s["speed_mps"]
-        link = self.corridor.link_of(x) if self.config.policy.per_link else None
-        uniform = len(self.planner.planners) == 1
-        for ln in self.platoon_lanes:
-            lo, hi = (int(b) for b in np.searchsorted(lane, [ln, ln + 1]))
-            if hi == lo:
-                continue
-            # Front first, as contiguous copies (numpy is slow on reversed views), written back.
-            front = slice(hi - 1, lo - 1 if lo > 0 else None, -1)
-            k = hi - lo
-            ahead = np.arange(k, dtype=np.int64) - 1
-            spacing = nb.spacing_m[front].copy()  # FAR_SPACING_M, own speed where none ahead
-            ahead_v = nb.ahead_speed_mps[front].copy()
-            speed = v[front].copy()
-            if link is not None:
-                li = link[front]
-                cut = np.flatnonzero(li[1:] != li[:-1]) + 1
-                ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
-            state = FormationState(
-                s["role"][front].copy(),
-                s["platoon_id"][front].copy(),
-                s["join_since_s"][front].copy(),
-                s["retry_at_s"][front].copy(),
-                self._next_platoon_id,
-            )
-            update_formation(
-                state,
-                now,
-                s["vehicle_class"][front] == VehicleClass.CAV,
-                ahead,
-                spacing,
-                speed,
-                ahead_v,
-                m,
-                None if uniform else self.planner.time_gap_s(s["group"][front]),
-            )
-            s["role"][front], s["platoon_id"][front] = state.role, state.platoon_id
-            s["join_since_s"][front], s["retry_at_s"][front] = state.join_since_s, state.retry_at_s
-            self._next_platoon_id = state.next_platoon_id
 
     # ---- state bookkeeping --------------------------------------------------------------------
     def _append(self, new: dict[str, np.ndarray]) -> None:

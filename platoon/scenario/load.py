@@ -13,7 +13,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.comms.channel import Channel
+from platoon.comms.radar import Radar
 from platoon.engine.config import (
     PAPER_CONFIGURATIONS,
     Demand,
@@ -23,6 +26,7 @@ from platoon.engine.config import (
     Overrides,
     PlatoonPolicy,
     SimConfig,
+    V2x,
     single_lane,
 )
 from platoon.errors import ScenarioError
@@ -71,6 +75,7 @@ def parse(raw: Any) -> SimConfig:
         raise ScenarioError("road.length_m", "unknown field (the corridor's links set the length)")
     model, road_values = _model(raw, road_raw, top, corridor_form)
     fleet = _fleet(raw.get("fleet"), model.step_s)
+    v2x = _v2x(raw, model.step_s)
     if not corridor_form:
         length_m = road_values["length_m"]
         d = s.section(raw.get("demand"), "demand", s.SPEC_DEMAND)
@@ -83,6 +88,7 @@ def parse(raw: Any) -> SimConfig:
             incidents=_incidents(raw.get("incidents"), length_m, 1, top["duration_s"]),
             seed=int(top["seed"]),
             fleet=fleet,
+            v2x=v2x,
         )
     corridor = _corridor(raw.get("corridor"))
     demand_raw = s.mapping(raw.get("demand"), "demand")
@@ -105,7 +111,17 @@ def parse(raw: Any) -> SimConfig:
             raw.get("incidents"), corridor.length_m, corridor.lanes, top["duration_s"]
         ),
         fleet=fleet,
+        v2x=v2x,
     )
+
+
+def _v2x(raw: Mapping[Any, Any], step_s: float) -> V2x:
+    """The channel, radar and degradation sections."""
+    channel = Channel(**s.section(raw.get("channel"), "channel", s.SPEC_CHANNEL))
+    degradation = Degradation(
+        **s.section(raw.get("degradation"), "degradation", s.SPEC_DEGRADATION)
+    )
+    return V2x(channel, Radar(**s.section(raw.get("radar"), "radar", s.SPEC_RADAR)), degradation)
 
 
 def load(path: str | Path) -> SimConfig:

@@ -15,8 +15,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from platoon.behaviour.controller import CONTROLLERS
+from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.comms.channel import Channel
+from platoon.comms.radar import Radar
 from platoon.engine.config import LanePolicy
 from platoon.errors import ScenarioError
 from platoon.model.params import Controller, FollowerSteadyState, Platooning, Road, Vehicle
@@ -216,6 +219,7 @@ _R = Road()
 _C = Controller()
 _P = Platooning()
 _LC = LaneChange()
+_CH, _RA, _DG = Channel(), Radar(), Degradation()
 
 SPEC_TOP: dict[str, Spec] = {
     "seed": Num(1, lo=0, hi=2**32 - 1, integer=True),
@@ -323,6 +327,27 @@ SPEC_LANE_CHANGE: dict[str, Spec] = {
     "merging": named(_LC.merging, MERGE_MODELS),
 }
 
+# ---- V2X: the radio, the radar, degradation (platoon.comms, platoon.behaviour.degradation) -----
+SPEC_CHANNEL: dict[str, Spec] = {
+    "rate_hz": Num(_CH.rate_hz, lo=1.0, hi=10.0),
+    "range_m": Num(_CH.range_m, lo=0.0, above=True, finite=False),
+    "latency_s": Num(_CH.latency_s, lo=0.0, hi=10.0),
+    "jitter_s": Num(_CH.jitter_s, lo=0.0, hi=10.0),
+    "loss": Num(_CH.loss, lo=0.0, hi=1.0),
+    "burst_enter": Num(_CH.burst_enter, lo=0.0, hi=1.0),
+    "burst_exit": Num(_CH.burst_exit, lo=0.0, hi=1.0, above=True),
+    "burst_loss": Num(_CH.burst_loss, lo=0.0, hi=1.0),
+}
+SPEC_RADAR: dict[str, Spec] = {
+    "gap_noise_m": Num(_RA.gap_noise_m, lo=0.0, hi=10.0),
+    "speed_noise_mps": Num(_RA.speed_noise_mps, lo=0.0, hi=10.0),
+}
+SPEC_DEGRADATION: dict[str, Spec] = {
+    "fresh_s": Num(_DG.fresh_s, lo=0.0, hi=5.0, above=True),
+    "recover_s": Num(_DG.recover_s, lo=0.0, hi=60.0),
+    "radar_time_gap_s": Num(_DG.radar_time_gap_s, lo=0.1, hi=5.0),
+}
+
 #: The top-level keys of each form (a corridor file has `corridor` or `demand.od`).
 SHARED_SECTIONS = (
     "name",
@@ -336,6 +361,9 @@ SHARED_SECTIONS = (
     "fuel",
     "incidents",
     "fleet",
+    "channel",
+    "radar",
+    "degradation",
 )
 SINGLE_LANE_SECTIONS = SHARED_SECTIONS
 CORRIDOR_SECTIONS = (*SHARED_SECTIONS, "corridor", "lane_change")

@@ -25,3 +25,5 @@ bool hold                 # an incident: brake to hold_speed_mps now, as hard as
 float64 hold_speed_mps    # speed to hold while hold is true, m/s, frame road (0 otherwise)
 uint32 command_seq        # lockstep: number of commands the coordinator has sent this vehicle so far (count)
 bool on_road              # false once the vehicle has left the road; its node may stop
+bool ahead_connected      # the vehicle ahead is a live CAV that beaconed this step's state (lockstep: wait for that beacon)
+bool fallback             # the platform's watchdog drives this vehicle: take own_* as the state and beacon it to hand back

@@ -6,6 +6,12 @@
 uint8 CLASS_HUMAN=0  # non-CACC, human-driven (RPA car-following model)
 uint8 CLASS_CAV=1    # connected automated vehicle
 
+# Link mode values (wire values of platoon.types.LinkMode): as V2VBeacon's.
+uint8 LINK_COOPERATIVE=0  # fresh V2V of the vehicle ahead (or none needed; every non-CAV)
+uint8 LINK_RADAR=1        # V2V stale or lost: radar-only control with a larger time gap
+uint8 LINK_SAFE_STOP=2    # radar lost too: a safe stop, hazard lights on
+uint8 LINK_FALLBACK=3     # the platform's watchdog brakes the vehicle, hazard lights on
+
 # stamp: sim time of the state (s, sim clock); frame_id: "road".
 std_msgs/Header header
 
@@ -22,3 +28,4 @@ float32[] length_m      # vehicle length, bumper to bumper, m
 uint32[] platoon_id     # platoon the vehicle belongs to; 0 = in no platoon (unitless)
 uint8[] role            # ROLE_* constants of V2VBeacon (0 none, 1 leader, 2 follower, 3 joining)
 float64[] fuel_rate_lps # instantaneous fuel consumption rate, L/s
+uint8[] link_mode       # LINK_* constants: what each vehicle drives on

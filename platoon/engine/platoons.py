@@ -1,0 +1,78 @@
+"""Platoon formation in the engine: `update_formation` lane by lane (mixed into `Simulation`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from platoon.behaviour.formation import FormationState, update_formation
+from platoon.behaviour.guard import FAR_SPACING_M
+from platoon.behaviour.planner import FleetPlanner
+from platoon.engine.config import SimConfig
+from platoon.model.params import Model
+from platoon.road.corridor import Corridor
+from platoon.road.traffic import Columns, Neighbours
+from platoon.types import LinkMode, VehicleClass
+
+
+class FormationMixin:
+    """Mixed into `Simulation`, which owns these attributes."""
+
+    config: SimConfig
+    model: Model
+    corridor: Corridor
+    planner: FleetPlanner
+    platoon_lanes: tuple[int, ...]
+    _next_platoon_id: int
+    _v: Columns
+
+    @property
+    def time_s(self) -> float:  # `BookingMixin`'s (the MRO puts it first)
+        raise NotImplementedError
+
+    def form_platoons(self, nb: Neighbours) -> None:
+        """`update_formation` on each platooning lane, front first; in per-link mode the vehicle
+        ahead on another link does not count, so a platoon never spans a link end."""
+        now = self.time_s
+        if not self.platoon_lanes:
+            return
+        s, m = self._v, self.model
+        lane, x, v = s["lane"], s["position_m"], s["speed_mps"]
+        link = self.corridor.link_of(x) if self.config.policy.per_link else None
+        uniform = len(self.planner.planners) == 1
+        for ln in self.platoon_lanes:
+            lo, hi = (int(b) for b in np.searchsorted(lane, [ln, ln + 1]))
+            if hi == lo:
+                continue
+            # Front first, as contiguous copies (numpy is slow on reversed views), written back.
+            front = slice(hi - 1, lo - 1 if lo > 0 else None, -1)
+            k = hi - lo
+            ahead = np.arange(k, dtype=np.int64) - 1
+            spacing = nb.spacing_m[front].copy()  # FAR_SPACING_M, own speed where none ahead
+            ahead_v = nb.ahead_speed_mps[front].copy()
+            speed = v[front].copy()
+            if link is not None:
+                li = link[front]
+                cut = np.flatnonzero(li[1:] != li[:-1]) + 1
+                ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
+            state = FormationState(
+                s["role"][front].copy(),
+                s["platoon_id"][front].copy(),
+                s["join_since_s"][front].copy(),
+                s["retry_at_s"][front].copy(),
+                self._next_platoon_id,
+            )
+            update_formation(
+                state,
+                now,
+                s["vehicle_class"][front] == VehicleClass.CAV,
+                ahead,
+                spacing,
+                speed,
+                ahead_v,
+                m,
+                None if uniform else self.planner.time_gap_s(s["group"][front]),
+                s["link_mode"][front] == LinkMode.COOPERATIVE,
+            )
+            s["role"][front], s["platoon_id"][front] = state.role, state.platoon_id
+            s["join_since_s"][front], s["retry_at_s"][front] = state.join_since_s, state.retry_at_s
+            self._next_platoon_id = state.next_platoon_id

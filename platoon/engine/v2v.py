@@ -1,0 +1,198 @@
+"""The engine's V2V layer: the states the CAVs beaconed, the channel between them, each CAV's
+perception and link mode (`platoon.behaviour.degradation`), and the books of both.
+
+The history keeps the last W steps of every CAV's reported state (W: the freshness window), as
+the CAV nodes' beacons carry them; a CAV node keeps the same window of the beacons it needs, so
+`perceive` sees the same candidates in either.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from platoon.behaviour.degradation import Candidates, Perception, perceive, radar_model
+from platoon.behaviour.planner import FleetPlanner
+from platoon.comms.channel import V2vCounts
+from platoon.engine.config import SimConfig
+from platoon.model.params import Model
+from platoon.road.traffic import Columns, Neighbours
+from platoon.types import LinkMode, VehicleClass
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class LinkChange:
+    """A CAV's link mode changed (a degradation, a recovery, a safe stop, a watchdog)."""
+
+    step: int
+    vehicle_id: int
+    before: LinkMode
+    after: LinkMode
+
+
+@dataclass(frozen=True)
+class _Beaconed:
+    """Every CAV's reported state at one step, by id (sorted)."""
+
+    step: int
+    vehicle_id: IntArray
+    position_m: FloatArray
+    speed_mps: FloatArray
+    accel_mps2: FloatArray
+
+
+class V2vMixin:
+    """Mixed into `Simulation`, which owns these attributes."""
+
+    config: SimConfig
+    model: Model
+    planner: FleetPlanner
+    horizon_planner: FleetPlanner
+    step_index: int
+    _v: Columns
+
+    def _init_v2v(self) -> None:
+        v2x, dt = self.config.v2x, self.model.step_s
+        self.v2v = V2vCounts()
+        #: every link-mode change, in order (the world's events, the summary's degradations)
+        self.link_changes: list[LinkChange] = []
+        self._window = v2x.degradation.window_steps(dt)
+        self._beaconed: deque[_Beaconed] = deque(maxlen=self._window)
+        self._radar_groups: dict[int, int] = {}
+        self._perfect_v2v = v2x.channel.perfect(dt) and v2x.radar.perfect
+
+    def _record_beacons(
+        self, position_m: FloatArray, speed_mps: FloatArray, accel: FloatArray
+    ) -> None:
+        """The CAVs' states at the end of the step, as their beacons carry them."""
+        s = self._v
+        cav = np.flatnonzero(s["vehicle_class"] == VehicleClass.CAV)
+        ids = s["vehicle_id"][cav]
+        order = np.argsort(ids, kind="stable")
+        rows = cav[order]
+        self._beaconed.append(
+            _Beaconed(
+                self.step_index + 1, ids[order], position_m[rows], speed_mps[rows], accel[rows]
+            )
+        )
+
+    def _candidates(self, receiver_id: IntArray, sender_id: IntArray) -> Candidates:
+        """The window of beacons of each receiver's vehicle ahead (age 0 first)."""
+        n, w = receiver_id.size, self._window
+        present = np.zeros((n, w), bool)
+        x, v, a = np.zeros((n, w)), np.zeros((n, w)), np.zeros((n, w))
+        distance = np.full((n, w), np.inf)
+        for beaconed in self._beaconed:
+            age = self.step_index - beaconed.step
+            if not 0 <= age < w or beaconed.vehicle_id.size == 0:
+                continue
+            ids = beaconed.vehicle_id
+            js = np.minimum(np.searchsorted(ids, sender_id), ids.size - 1)
+            jr = np.minimum(np.searchsorted(ids, receiver_id), ids.size - 1)
+            has_s = (ids[js] == sender_id) & (sender_id > 0)
+            has_r = ids[jr] == receiver_id
+            present[:, age] = has_s
+            x[:, age] = np.where(has_s, beaconed.position_m[js], 0.0)
+            v[:, age] = np.where(has_s, beaconed.speed_mps[js], 0.0)
+            a[:, age] = np.where(has_s, beaconed.accel_mps2[js], 0.0)
+            gap = np.abs(beaconed.position_m[js] - beaconed.position_m[jr])
+            distance[:, age] = np.where(has_s & has_r, gap, np.inf)
+        return Candidates(present, x, v, a, distance)
+
+    def connected_ahead(self, nb: Neighbours) -> NDArray[np.bool_]:
+        """Each vehicle's vehicle ahead beaconed its state for this step (a live CAV)."""
+        ids = self._v["vehicle_id"]
+        sender = self._sender_ids(nb)
+        latest = self._beaconed[-1] if self._beaconed else None
+        if latest is None or latest.step != self.step_index:
+            return np.zeros(ids.size, bool)
+        return np.isin(sender, latest.vehicle_id) & (sender > 0)
+
+    def _sender_ids(self, nb: Neighbours) -> IntArray:
+        """The id of each vehicle's vehicle ahead (0: none, a lane's end, or a yield target)."""
+        ids = self._v["vehicle_id"]
+        has = (nb.leader >= 0) & (nb.yields_to < 0)
+        return np.where(has, ids[np.maximum(nb.leader, 0)], 0)
+
+    def perceive_cavs(self, nb: Neighbours) -> tuple[IntArray, Perception] | None:
+        """Every CAV's perception this step (rows of the table), its link state updated and the
+        radio booked; None if there is no CAV."""
+        s, cfg = self._v, self.config
+        rows = np.flatnonzero(s["vehicle_class"] == VehicleClass.CAV)
+        if rows.size == 0:
+            return None
+        v2x, dt, step = cfg.v2x, self.model.step_s, self.step_index
+        if self._perfect_v2v:  # every beacon arrives at once: the inputs are the truth
+            sent = int(self.connected_ahead(nb)[rows].sum())
+            self.v2v.add(sent, sent, np.zeros(sent, np.int64))
+            return None
+        receiver = s["vehicle_id"][rows]
+        sender = self._sender_ids(nb)[rows]
+        bad = v2x.channel.advance_burst(cfg.seed, receiver, step, s["burst_bits"][rows])
+        s["burst_bits"][rows] = bad
+        spacing, speed = v2x.radar.reading(
+            cfg.seed, receiver, step, nb.spacing_m[rows], nb.ahead_speed_mps[rows]
+        )
+        before = s["link_mode"][rows]
+        cand = self._candidates(receiver, sender)
+        p = perceive(
+            v2x.channel,
+            v2x.radar,
+            v2x.degradation,
+            cfg.seed,
+            step,
+            dt,
+            receiver,
+            sender,
+            cand.present[:, 0],
+            cand,
+            bad,
+            before,
+            s["fresh_since"][rows],
+            s["position_m"][rows],
+            spacing,
+            speed,
+            nb.ahead_accel_mps2[rows],
+        )
+        s["link_mode"][rows], s["fresh_since"][rows] = p.mode, p.fresh_since
+        self.v2v.add(p.sent, p.delivered, p.used_age[p.used_age >= 0])
+        self._book_link_changes(receiver, before, p.mode)
+        return rows, p
+
+    def _book_link_changes(self, ids: IntArray, before: IntArray, after: IntArray) -> None:
+        for k in np.flatnonzero(before != after).tolist():
+            self.link_changes.append(
+                LinkChange(
+                    self.step_index, int(ids[k]), LinkMode(int(before[k])), LinkMode(int(after[k]))
+                )
+            )
+
+    def radar_group(self, group: int) -> int:
+        """The planner group of a vehicle type under radar-only control: its time gap raised to
+        `radar_time_gap_s` and to its drivetrain's string-stable bound (models.md s5)."""
+        found = self._radar_groups.get(group)
+        if found is None:
+            radar = radar_model(self.planner.planners[group].model, self.config.v2x.degradation)
+            found = self.planner.add(radar)
+            horizon_s = self.horizon_planner.planners[0].model.step_s
+            self.horizon_planner.add(replace(radar, step_s=horizon_s))
+            self._radar_groups[group] = found
+        return found
+
+    def degradations(self) -> dict[str, int]:
+        """summary.json's `degradations`: link-mode changes by the mode entered."""
+        counts: dict[str, int] = {}
+        for change in self.link_changes:
+            key = change.after.name.lower()
+            counts[key] = counts.get(key, 0) + 1
+        return counts
+
+    def v2x_summary(self) -> dict[str, object]:
+        """summary.json's `v2v` (the radio's books) and `degradations`."""
+        return {"v2v": self.v2v.summary(self.model.step_s), "degradations": self.degradations()}
