@@ -1,11 +1,15 @@
 """CAV node: one connected automated vehicle running the corrected platooning controller.
 
-It receives its sensing of the vehicle ahead (/vehicle_<id>/sensing), the coordinator's commands
-(/vehicle_<id>/command) and, in real-time mode, the V2V beacons of the vehicle ahead; it runs
-`CavAgent.step` (the controller under every constraint), moves itself, and broadcasts its beacon on
-/v2v/beacons. Lockstep: one step per sensing message, once every command the world announced has
-arrived. Real time: one step per wall-clock tick on the freshest data, braking to a stop if the
-data go stale. Until its vehicle enters the road it sends hellos (beacons with seq 0).
+It receives its radar and localisation (/vehicle_<id>/sensing), the coordinator's commands
+(/vehicle_<id>/command) and the V2V beacons of the vehicle ahead (/vehicle_<ahead>/beacon, a
+subscription made when that vehicle becomes the one ahead); it runs `CavAgent.step` (the channel
+model, graceful degradation, the controller under every constraint), moves itself, and
+broadcasts its beacon on /vehicle_<id>/beacon. Lockstep: one step per sensing message, once
+every command the world announced and the beacon of a connected vehicle ahead for that step have
+arrived (the channel then decides, as in the embedded engine, whether it was received). Real
+time: one step per wall-clock tick on the freshest data the radio let through; radar-only
+control when V2V goes stale, a safe stop if the sensing does. Until its vehicle enters the road
+it sends hellos (beacons with seq 0).
 
 Run one by hand (the world waits for it): platoon cav --scenario S.yaml --id 7
 """
@@ -14,8 +18,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import deque
-from dataclasses import replace
+from typing import Any
 
 import rclpy
 from platoon_msgs.msg import PlatoonCommand, V2VBeacon  # type: ignore[attr-defined]
@@ -36,30 +39,28 @@ from nodes.common import (
     run_nodes,
 )
 from platoon.agents.cav import CavAgent
+from platoon.agents.radio import RealtimeRadio
 from platoon.behaviour.stability import stabilised
-from platoon.engine import Overrides
+from platoon.engine import Overrides, V2x
 from platoon.errors import UsageError
 from platoon.model.params import Model
 from platoon.scenario.schema import SPEC_CONTROLLER, SPEC_VEHICLE, Num, num
-from platoon.types import Beacon, Command, Sensing, VehicleClass, VehicleParams
+from platoon.types import Command, Sensing, VehicleClass, VehicleParams
 from platoon_msgs_py import topics
 from platoon_msgs_py.channels import BEACONS, COMMAND, SENSING, VEHICLE_PARAMS
-from platoon_msgs_py.convert import InvalidMessageError, peek_beacon_vehicle_id
+from platoon_msgs_py.convert import InvalidMessageError
 from tools.cli import VEHICLE_ID_MAX, ArgumentParser, usage_errors, vehicle_id
 
 HELLO_PERIOD_S = 0.2
+AHEAD_SUBSCRIPTIONS = 3  #: beacon subscriptions a CAV keeps (the vehicle ahead and recent ones)
 #: The tunable parameters: name -> (description, range; the scenario's where it has one).
 PARAMETERS: dict[str, tuple[str, Num]] = {
     "time_gap_s": ("h_des, s (eq 11)", num(SPEC_CONTROLLER["time_gap_s"])),
     "gain_per_s": ("lambda > 0, 1/s (eq 12)", num(SPEC_CONTROLLER["gain_per_s"])),
     "mass_kg": ("vehicle mass, kg (eqs 1-6)", num(SPEC_VEHICLE["mass_kg"])),
     "power_kw": ("engine power, kW (eq 1)", num(SPEC_VEHICLE["power_kw"])),
-    "v2v_delay_s": (
-        "real time: injected delay of incoming V2V beacons, s",
-        Num(0.0, lo=0.0, hi=10.0),
-    ),
     "stale_after_s": (
-        "real time: brake to a stop on data older than this, s",
+        "real time: a safe stop when the sensing (radar) is older than this, s",
         Num(0.5, lo=0.0, hi=60.0, above=True),
     ),
 }
@@ -68,7 +69,15 @@ PARAMETERS: dict[str, tuple[str, Num]] = {
 class CavNode(Node):
     """One CAV: a thin shell around `CavAgent`."""
 
-    def __init__(self, vehicle_id: int, model: Model, mode: Mode, **kwargs: object) -> None:
+    def __init__(
+        self,
+        vehicle_id: int,
+        model: Model,
+        mode: Mode,
+        v2x: V2x | None = None,
+        seed: int = 1,
+        **kwargs: object,
+    ) -> None:
         super().__init__(
             f"cav_{vehicle_id}", namespace=topics.vehicle_namespace(vehicle_id), **kwargs
         )  # type: ignore[arg-type]
@@ -84,18 +93,18 @@ class CavNode(Node):
         if why is not None:
             self.get_logger().warning(f"vehicle {vehicle_id}: {why}")
         self.mode = mode
-        self.agent = CavAgent.create(vehicle_id, model)
-        self.v2v_delay_s = float(get("v2v_delay_s").value)
+        self.agent = CavAgent.create(vehicle_id, model, v2x, seed)
+        self.radio = RealtimeRadio(vehicle_id, self.agent.v2x.channel, seed, model.step_s)
         self.stale_after_s = float(get("stale_after_s").value)
+        self._ahead_subs: dict[int, Any] = {}  # beacon subscriptions, by sender (a few recent)
         self.done = False
         self._pending: dict[int, Sensing] = {}  # lockstep: sensing by step, not yet answered
         self._answered: tuple[int, V2VBeacon] | None = None  # (step, beacon) last sent
         self._pending_commands: dict[int, Command] = {}
         self._latest_sensing: tuple[float, Sensing] | None = None
-        self._ahead_beacons: deque[tuple[float, Beacon]] = deque(maxlen=64)
         lockstep = mode is Mode.LOCKSTEP
         self._beacon_pub = self.create_publisher(
-            V2VBeacon, BEACONS.topic, BEACONS.profile(lockstep)
+            V2VBeacon, BEACONS.relative, BEACONS.profile(lockstep)
         )
         self.create_subscription(
             SensingMsg, SENSING.relative, self._on_sensing, SENSING.profile(lockstep)
@@ -130,9 +139,6 @@ class CavNode(Node):
         else:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self._hello_timer = self.create_timer(HELLO_PERIOD_S, self._hello, clock=steady)
-            self.create_subscription(  # best effort: accepts reliable and best-effort senders
-                V2VBeacon, BEACONS.topic, self._on_beacon, BEACONS.profile(False), raw=True
-            )
             self._tick_timer = self.create_timer(model.step_s, self._tick)
 
     # ---- parameters ---------------------------------------------------------------------------
@@ -147,7 +153,6 @@ class CavNode(Node):
             "gain_per_s": model.controller.gain_per_s,
             "mass_kg": model.vehicle.mass_kg,
             "power_kw": model.vehicle.power_kw,
-            "v2v_delay_s": 0.0,
             "stale_after_s": 0.5,
         }
         p = self.declare_parameter
@@ -226,20 +231,31 @@ class CavNode(Node):
         else:
             self._latest_sensing = (time.monotonic(), sensing)
 
-    def _on_beacon(self, raw: bytes) -> None:
-        """Real time: keep the beacons of the vehicle ahead (others are dropped unread)."""
-        latest = self._latest_sensing
-        if latest is None or not latest[1].valid:
+    def _listen_to(self, sender: int) -> None:
+        """Subscribe to the beacons of the vehicle ahead (kept for a few recent ones: vehicles
+        ahead change with lane changes; lockstep history gives the window on subscribing)."""
+        if sender <= 0 or sender in self._ahead_subs:
             return
-        if peek_beacon_vehicle_id(raw) != latest[1].ahead_id:
-            return
-        from rclpy.serialization import deserialize_message
+        while len(self._ahead_subs) >= AHEAD_SUBSCRIPTIONS:
+            oldest = next(iter(self._ahead_subs))
+            self.destroy_subscription(self._ahead_subs.pop(oldest))
+            self.radio.forget(set(self._ahead_subs))
+        lockstep = self.mode is Mode.LOCKSTEP
+        self._ahead_subs[sender] = self.create_subscription(  # best effort takes either QoS
+            V2VBeacon, BEACONS.topic_for(sender), self._on_beacon, BEACONS.profile(lockstep)
+        )
 
+    def _on_beacon(self, msg: V2VBeacon) -> None:
         try:
-            beacon = BEACONS.from_msg(deserialize_message(raw, V2VBeacon))
-        except InvalidMessageError:
+            beacon = BEACONS.from_msg(msg)
+        except InvalidMessageError as exc:
+            self.get_logger().warning(f"ignored a bad beacon: {exc}", throttle_duration_sec=5.0)
             return
-        self._ahead_beacons.append((time.monotonic(), beacon))
+        if self.mode is Mode.LOCKSTEP:
+            self.agent.receive(beacon)
+            self._try_step()
+        else:
+            self.radio.receive(beacon, time.monotonic(), self.agent.position_m)
 
     # ---- lockstep -----------------------------------------------------------------------------
     def _hello(self) -> None:
@@ -260,6 +276,8 @@ class CavNode(Node):
                 continue
             sensing = self._pending[step]
             self._apply_commands(up_to=sensing.command_seq)
+            if sensing.ahead_connected:
+                self._listen_to(sensing.ahead_id)
             if not self.agent.ready_for(sensing):
                 return
             del self._pending[step]
@@ -270,29 +288,27 @@ class CavNode(Node):
     # ---- real time ----------------------------------------------------------------------------
     def _tick(self) -> None:
         """One step per step_s of the clock (the world's /clock, which runs at wall rate) on the
-        freshest data: the V2V beacon of the vehicle ahead if fresher than the radar. Stale
-        positions are used as they are (the no-collision guard is conservative on them); past
-        `stale_after_s` (wall) the vehicle brakes to a stop."""
+        freshest data: the newest beacon of the vehicle ahead that the radio let through, else
+        the radar moved on to now; past `stale_after_s` (wall) without sensing, a safe stop.
+        While the platform's watchdog drives, take its state and beacon it (the hand-back)."""
         latest = self._latest_sensing
         if latest is None:
             return
         now = time.monotonic()
         received, sensing = latest
+        if sensing.fallback:
+            self._beacon_pub.publish(BEACONS.to_msg(self.agent.adopt(sensing)))
+            return
         self.agent.spawn(sensing)
+        if sensing.valid and sensing.ahead_id > 0:
+            self._listen_to(sensing.ahead_id)
+        self.radio.tick(self.agent.seq)
+        self.agent.burst_bits = self.radio.burst_bits
+        self.agent.stop_safely(now - received > self.stale_after_s)
         spacing = sensing.own_position_m + sensing.spacing_m - self.agent.position_m
-        age = now - received
-        usable = [b for t, b in self._ahead_beacons if now - t >= self.v2v_delay_s]
-        if usable and sensing.valid and usable[-1].vehicle_id == sensing.ahead_id:
-            beacon = usable[-1]
-            if beacon.stamp_s >= sensing.stamp_s:
-                spacing = beacon.position_m - self.agent.position_m
-                sensing = replace(
-                    sensing, ahead_speed_mps=beacon.speed_mps, ahead_accel_mps2=beacon.accel_mps2
-                )
-        if age > self.stale_after_s:
-            sensing = replace(sensing, hold=True, hold_speed_mps=0.0)
         now_s = self.get_clock().now().nanoseconds * 1e-9
-        beacon = self.agent.step(sensing, spacing_m=spacing, now_s=now_s)
+        newest = self.radio.newest(sensing.ahead_id, now)
+        beacon = self.agent.step(sensing, spacing_m=spacing, now_s=now_s, v2v=newest)
         self._beacon_pub.publish(BEACONS.to_msg(beacon))
 
 
@@ -337,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
                     vid,
                     config.model_of(vid, VehicleClass.CAV),
                     Mode(args.mode),
+                    config.v2x,
+                    config.seed,
                     parameter_overrides=[use_sim_time],
                 )
             )

@@ -369,7 +369,8 @@ def _check_usable(reader: RunReader) -> None:
         raise RecordingError(f"{reader.path}: nothing to replay: no messages{why}")
     if not reader.finished:
         steps = sum(
-            n for cid, n in reader.message_counts.items()
+            n
+            for cid, n in reader.message_counts.items()
             if reader.channels[cid].topic == WORLD_STATE.topic
         )
         print(

@@ -112,16 +112,12 @@ class WorldNode(Node):
         self._sensing_pubs: dict[int, Any] = {}
         self._params: set[int] = set()  # CAVs whose announced parameters arrived
         self._graph_checked_s = 0.0
-        lockstep = mode is Mode.LOCKSTEP
         self._clock_pub = self.create_publisher(Clock, CLOCK.topic, CLOCK.profile())
         self._state_pub = self.create_publisher(
             WorldState, WORLD_STATE.topic, WORLD_STATE.profile()
         )
         self._event_pub = self.create_publisher(
             WorldEventMsg, WORLD_EVENTS.topic, WORLD_EVENTS.profile()
-        )
-        self.create_subscription(
-            V2VBeacon, BEACONS.topic, self._on_beacon, BEACONS.profile(lockstep)
         )
         self.create_subscription(
             FormationStepMsg, FORMATION_STEP.topic, self._on_formation, FORMATION_STEP.profile()
@@ -173,6 +169,12 @@ class WorldNode(Node):
                 SensingMsg, SENSING.topic_for(vid), SENSING.profile(self.mode is Mode.LOCKSTEP)
             )
             self._sensing_pubs[vid] = pub
+            self.create_subscription(  # best effort in real time: takes either QoS
+                V2VBeacon,
+                BEACONS.topic_for(vid),
+                self._on_beacon,
+                BEACONS.profile(self.mode is Mode.LOCKSTEP),
+            )
             self.create_subscription(
                 VehicleParamsMsg,
                 VEHICLE_PARAMS.topic_for(vid),
@@ -312,6 +314,7 @@ class WorldNode(Node):
                 beacon.accel_mps2,
                 beacon.role,
                 beacon.platoon_id,
+                beacon.link_mode,
             )
         self._finish(view, snap, reported)
         return True
@@ -349,6 +352,7 @@ class WorldNode(Node):
             return all(recorded(c.topic) for c in channels.FIXED) and all(
                 self._ready(v)
                 and recorded(SENSING.topic_for(v))
+                and recorded(BEACONS.topic_for(v))
                 and recorded(COMMAND.topic_for(v))
                 for v in missing
             )

@@ -18,6 +18,7 @@ from platoon.types import (
     CommandKind,
     EventKind,
     FormationStep,
+    LinkMode,
     PlatoonStatus,
     Role,
     Sensing,
@@ -67,6 +68,7 @@ beacons = st.builds(
     seq=u32,
     stamp_s=stamps,
     step=u64,
+    link_mode=st.sampled_from(LinkMode),
 )
 sensings = st.builds(
     Sensing,
@@ -87,6 +89,8 @@ sensings = st.builds(
     on_road=st.booleans(),
     own_lane=i8,
     speed_cap_mps=st.one_of(st.just(float("inf")), f64),
+    ahead_connected=st.booleans(),
+    fallback=st.booleans(),
 )
 commands = st.builds(
     Command,
@@ -163,6 +167,7 @@ def worlds(draw: st.DrawFn) -> WorldSnapshot:
         platoon_id=ints(u32),
         role=ints(st.sampled_from([int(r) for r in Role])),
         fuel_rate_lps=floats(f64),
+        link_mode=ints(st.sampled_from([int(m) for m in LinkMode])),
     )
 
 
@@ -197,6 +202,7 @@ def sample_world(n: int = 4) -> WorldSnapshot:
         platoon_id=np.array([0, 1, 1, 0][:n], dtype=np.int64),
         role=np.array([0, 1, 2, 0][:n], dtype=np.int64),
         fuel_rate_lps=np.full(n, 0.002),
+        link_mode=np.array([0, 1, 2, 3][:n], dtype=np.int64),
     )
 
 
@@ -213,6 +219,7 @@ BEACON = Beacon(
     seq=99,
     stamp_s=12.3,
     step=123,
+    link_mode=LinkMode.RADAR,
 )
 SENSING = Sensing(
     vehicle_id=7,
@@ -230,6 +237,8 @@ SENSING = Sensing(
     hold_speed_mps=10.0,
     command_seq=4,
     on_road=True,
+    ahead_connected=True,
+    fallback=True,
 )
 COMMAND = Command(
     vehicle_id=7,
@@ -270,6 +279,7 @@ def fake_msg(obj: Any) -> SimpleNamespace:
     ns.header = SimpleNamespace(stamp=SimpleNamespace(sec=sec, nanosec=nanosec), frame_id="road")
     if isinstance(obj, Beacon):
         ns.role = int(obj.role)
+        ns.link_mode = int(obj.link_mode)
     if isinstance(obj, (Command, WorldEvent)):
         ns.kind = int(obj.kind)
     if isinstance(obj, Sensing):  # the wire's form of "no cap" (inf)

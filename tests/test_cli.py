@@ -3,12 +3,14 @@ code 2 before anything starts (issue 13), including a fuzz test of the argument 
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -68,8 +70,11 @@ def _run_cases(tmp: Path) -> list[tuple[list[str], str]]:
         (["run", SHORT, *out, "--timeout-s", "inf"], "argument --timeout-s: must be a duration"),
         (["run", SHORT, *out, "--timeout-s", "1e-9"], "of 0.1 to 3600 s, got '1e-9'"),
         (["run", SHORT, *out, "--timeout-s", "nan"], "argument --timeout-s"),
-        (["run", SHORT, *out, "--v2v-delay-s", "0.1", "--mode", "embedded"], "not for --mode"),
-        (["run", SHORT, *out, "--v2v-delay-s", "0.1"], "--v2v-delay-s: not for --mode lockstep"),
+        (["run", SHORT, *out, "--v2v-delay-s", "-1"], "must be a duration of 0 to 10 s, got '-1'"),
+        (["run", SHORT, *out, "--v2v-loss", "2"], "--v2v-loss: must be a probability of 0 to 1"),
+        (["run", SHORT, *out, "--v2v-loss", "nan"], "of 0 to 1, got 'nan'"),
+        (["run", SHORT, *out, "--v2v-rate-hz", "0.5"], "--v2v-rate-hz: must be a rate of 1 to"),
+        (["run", SHORT, *out, "--v2v-rate-hz", "11"], "of 1 to 10 Hz, got '11'"),
         (["run", SHORT, *out, "--mode", "embedded", "--timeout-s", "3"], "--timeout-s: not for"),
         (["run", SHORT, *out, "--mode", "embedded", "--cavs-per-process", "2"], "not for"),
         (["run", SHORT, *out, "--cavs-per-process", "0"], "must be a whole number 1..10000"),
@@ -96,6 +101,58 @@ def test_run_arguments_are_checked_before_anything_starts(
     with pytest.raises(no_run):  # and the good ones reach the run
         main(["run", SHORT, "--out", str(tmp_path / "runs"), "--mode", "realtime",
               "--v2v-delay-s", "0.1", "--timeout-s", "3", "--cavs-per-process", "2"])  # fmt: skip
+    for mode in ("lockstep", "embedded", "realtime"):  # V2V in every mode (issue 9)
+        with pytest.raises(no_run):
+            main(["run", SHORT, "--out", str(tmp_path / "runs"), "--mode", mode,
+                  "--v2v-delay-s", "0.1", "--v2v-loss", "0.5", "--v2v-rate-hz", "5"])  # fmt: skip
+
+
+def test_v2v_options_set_the_scenario_channel(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--v2v-delay-s / --v2v-loss / --v2v-rate-hz override channel.latency_s / loss / rate_hz,
+    keeping the scenario's other channel keys; without them the channel is the scenario's."""
+    import tools.run
+
+    requests: list[Any] = []
+    monkeypatch.setattr(tools.run, "execute", lambda request: requests.append(request) or 1 / 0)
+    doc = yaml.safe_load(Path(SHORT).read_text())
+    doc["channel"] = {"loss": 0.1, "jitter_s": 0.02}
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(yaml.safe_dump(doc))
+    out = ["--out", str(tmp_path)]
+    with pytest.raises(ZeroDivisionError):  # the run would start here
+        main(["run", str(scenario), *out, "--v2v-delay-s", "0.2", "--v2v-loss", "0.5"])
+    with pytest.raises(ZeroDivisionError):
+        main(["run", str(scenario), *out, "--mode", "embedded", "--v2v-rate-hz", "2"])
+    with pytest.raises(ZeroDivisionError):
+        main(["run", str(scenario), *out])
+    first, second, third = (r.document["channel"] for r in requests)
+    assert first == {"loss": 0.5, "jitter_s": 0.02, "latency_s": 0.2}
+    assert second == {"loss": 0.1, "jitter_s": 0.02, "rate_hz": 2.0}
+    assert third == {"loss": 0.1, "jitter_s": 0.02}
+    from platoon.scenario import parse
+
+    channel = parse(requests[0].document).v2x.channel  # what the run is configured with
+    assert (channel.latency_s, channel.loss, channel.jitter_s) == (0.2, 0.5, 0.02)
+
+
+def test_an_embedded_run_with_a_lossy_channel(tmp_path: Path) -> None:
+    """The run directory's scenario.yaml carries the overridden channel, and summary.json the
+    radio's books (`v2v`) and the link-mode changes (`degradations`)."""
+    from runtime_helpers import platoon, run_dir_of
+
+    proc = platoon(["run", SHORT, "--mode", "embedded", "--v2v-loss", "0.5", "--v2v-rate-hz",
+                    "5", "--no-render", "--out", str(tmp_path)], timeout_s=120)  # fmt: skip
+    run_dir = run_dir_of(proc.stdout)
+    assert run_dir.parent == tmp_path
+    channel = yaml.safe_load((run_dir / "scenario.yaml").read_text())["channel"]
+    assert channel["loss"] == 0.5 and channel["rate_hz"] == 5
+    summary = json.loads((run_dir / "summary.json").read_text())
+    v2v = summary["v2v"]
+    assert {"sent", "delivered", "dropped", "age_at_use_s"} <= set(v2v), v2v
+    assert v2v["sent"] == v2v["delivered"] + v2v["dropped"] and v2v["dropped"] > 0, v2v
+    assert isinstance(summary["degradations"], dict), summary["degradations"]
 
 
 def test_a_shortened_run_leaves_out_the_incidents_after_its_end(
@@ -207,8 +264,9 @@ def test_cav_parameters_cannot_change_after_start_up() -> None:
 # ---- fuzz -----------------------------------------------------------------------------------
 TOKENS = st.sampled_from([
     "--mode", "lockstep", "realtime", "embedded", "--seed", "--duration-s", "--out",
-    "--cavs-per-process", "--timeout-s", "--v2v-delay-s", "--no-render", "--force", "-1", "0",
-    "1", "3", "1e-9", "inf", "nan", "-inf", "1e308", "99999999999", "x", "", "--", "-", "=",
+    "--cavs-per-process", "--timeout-s", "--v2v-delay-s", "--v2v-loss", "--v2v-rate-hz",
+    "--no-render", "--force", "-1", "0", "0.5", "1", "2", "3", "11", "1e-9", "inf", "nan",
+    "-inf", "1e308", "99999999999", "x", "", "--", "-", "=",
     "--mode=embedded", "--timeout-s=inf", "--seed=2", "s.yaml", "missing.yaml", "runs",
     "a_file", "a_file/x", "no/such/dir",
 ])  # fmt: skip

@@ -134,7 +134,7 @@ def test_a_spec_must_cover_its_dataclass() -> None:
 
 
 def test_topics() -> None:
-    assert BEACONS.topic == "/v2v/beacons"
+    assert BEACONS.topic == "/vehicle_{id}/beacon"  # per vehicle since issue 9 (was /v2v/beacons)
     assert STATUS.topic == "/platoon/status"
     assert FORMATION_STEP.topic == "/platoon/formation_step"
     assert WORLD_STATE.topic == "/world/state"
@@ -144,24 +144,32 @@ def test_topics() -> None:
     assert SENSING.topic_for(12) == "/vehicle_12/sensing"
     assert COMMAND.topic_for(0) == "/vehicle_0/command"
     assert VEHICLE_PARAMS.topic_for(7) == "/vehicle_7/params"
-    assert (SENSING.relative, COMMAND.relative, VEHICLE_PARAMS.relative) == (
+    assert BEACONS.topic_for(3) == "/vehicle_3/beacon"
+    assert (BEACONS.relative, SENSING.relative, COMMAND.relative, VEHICLE_PARAMS.relative) == (
+        "beacon",
         "sensing",
         "command",
         "params",
     )
+    assert BEACONS.per_vehicle
     assert topics.vehicle_id_of_topic("/vehicle_12/sensing") == 12
     assert topics.vehicle_id_of_topic("/vehicle_012/sensing") is None
-    assert topics.vehicle_id_of_topic("/v2v/beacons") is None
+    assert topics.vehicle_id_of_topic("/vehicle_3/beacon") == 3
+    assert topics.vehicle_id_of_topic("/world/state") is None
     with pytest.raises(ValueError):
         SENSING.topic_for(-1)
+    with pytest.raises(ValueError):
+        BEACONS.topic_for(-1)
     with pytest.raises(TypeError):
         SENSING.topic_for(True)
     with pytest.raises(TypeError):
-        BEACONS.topic_for(3)
+        WORLD_STATE.topic_for(3)  # a fleet-wide topic
 
 
 def test_of_topic_and_types() -> None:
     assert channels.of_topic("/vehicle_3/command") is COMMAND
+    assert channels.of_topic("/vehicle_3/beacon") is BEACONS
+    assert channels.of_topic("/v2v/beacons") is None  # the fleet-wide topic before issue 9
     assert channels.of_topic("/vehicle_3/sensing") is SENSING
     assert channels.of_topic("/vehicle_3/params") is VEHICLE_PARAMS
     assert channels.of_topic("/world/state") is WORLD_STATE
@@ -172,7 +180,7 @@ def test_of_topic_and_types() -> None:
         assert channels.of_topic(topic) is c
     types = {c.topic: c.type_name for c in channels.CHANNELS}
     assert types == {
-        "/v2v/beacons": "platoon_msgs/msg/V2VBeacon",
+        "/vehicle_{id}/beacon": "platoon_msgs/msg/V2VBeacon",
         "/vehicle_{id}/sensing": "platoon_msgs/msg/Sensing",
         "/vehicle_{id}/command": "platoon_msgs/msg/PlatoonCommand",
         "/platoon/status": "platoon_msgs/msg/PlatoonStatus",
@@ -194,10 +202,12 @@ def test_qos_of_the_channels() -> None:
     """What each channel's publishers offer (see qos.py for why)."""
     assert qos.Qos(10, reliable=False, transient_local=False) == qos.V2V
     assert qos.LOCKSTEP.depth >= 1000
+    # a CAV that subscribes to a new vehicle ahead late gets its freshness window (<= 60 steps)
+    assert qos.Qos(64, reliable=True, transient_local=True) == qos.BEACON_LOCKSTEP == BEACONS.qos
     for c in channels.CHANNELS:
         # a recorder that matches late still gets everything (see qos.py)
         assert c.qos.reliable and c.qos.transient_local, c.topic
-        assert c.qos.depth >= 100 or c is VEHICLE_PARAMS, c.topic
+        assert c.qos.depth >= 100 or c in (VEHICLE_PARAMS, BEACONS), c.topic
     realtime = {c.topic for c in channels.CHANNELS if c.qos_for(lockstep=False) != c.qos}
     assert realtime == {BEACONS.topic, SENSING.topic}
     assert BEACONS.qos_for(lockstep=False) == SENSING.qos_for(lockstep=False) == qos.V2V
@@ -212,15 +222,21 @@ def test_rclpy_profiles() -> None:
 
     assert BEACONS.profile(lockstep=False).reliability == ReliabilityPolicy.BEST_EFFORT
     assert BEACONS.profile(lockstep=False).durability == DurabilityPolicy.VOLATILE
-    lockstep = BEACONS.profile()
+    beacons = BEACONS.profile()
+    assert beacons.reliability == ReliabilityPolicy.RELIABLE
+    assert beacons.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert beacons.history == HistoryPolicy.KEEP_LAST
+    assert beacons.depth == 64
+    lockstep = SENSING.profile()
     assert lockstep.reliability == ReliabilityPolicy.RELIABLE
     assert lockstep.history == HistoryPolicy.KEEP_LAST
     assert lockstep.depth == qos.LOCKSTEP_DEPTH
     params = VEHICLE_PARAMS.profile()
     assert params.reliability == ReliabilityPolicy.RELIABLE
     assert params.durability == DurabilityPolicy.TRANSIENT_LOCAL and params.depth == 1
-    assert BEACONS.profile() is SENSING.profile() is qos.LOCKSTEP.profile()  # shared
-    assert BEACONS.profile(False) is qos.V2V.profile()
+    assert SENSING.profile() is qos.LOCKSTEP.profile()  # shared
+    assert BEACONS.profile() is qos.BEACON_LOCKSTEP.profile()
+    assert BEACONS.profile(False) is SENSING.profile(False) is qos.V2V.profile()
     assert qos.Qos(5000).profile().depth == 5000
 
 

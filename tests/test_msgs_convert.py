@@ -86,12 +86,15 @@ SAMPLES = [
 #: sha256 of the canonical CDR (zero padding) of each sample, as the hand-written converters
 #: made it before the field specifications replaced them (VehicleParams: from its first spec).
 #: Lockstep recordings are compared with embedded ones, so these bytes must not change.
+#: V2VBeacon, Sensing and WorldState changed once, on purpose, when their messages gained
+#: link_mode / ahead_connected and fallback / the link_mode column (issue 9, "V2V in every
+#: mode"; the samples carry non-default values of them); the others are the original pins.
 GOLDEN_SHA256 = {
-    "V2VBeacon": "182554e8ac2291dd90c0dd3ed34f0327ae996fac5ef0e3d4d371adde2f5281da",
-    "Sensing": "70c5fcf63f3ae28408f5a531699bfa73d2b8c46b46709308cc2a688d3b900488",
+    "V2VBeacon": "2286ee8ba062f71d117ae4f7fa622570856efbcaca63eea6abf021b47fb35d4d",
+    "Sensing": "d8598deab2aa2216c715177b101fbd857a6e102a40d3aa2473e12cb8515b2e49",
     "PlatoonCommand": "314d077ed5b3c99db17e5aab46e96914cb7925c64294e7ef4cd8a56987f8877a",
     "PlatoonStatus": "a34bd48c35801d59323be63bf8cd229cd783aab3db4fc3d710e81fa5a4a15c75",
-    "WorldState": "aeaa7bae0995f5f8982c0a2e55451be95371b9773e369e37427c87f9d3785253",
+    "WorldState": "de25c1ee81d763ecde4dc76461f75925b8650311f9df854b2ba3a8b4663435f8",
     "FormationStep": "643f3f873f589b649663a5728f58c1fecc9833e862ba4f8f2f34875353f314a7",
     "WorldEvent": "fee6b8f42c10dec09d51e2a0a5ad27cc97a30a83d74182ca125f147c37d5294a",
     "VehicleParams": "bce8099e6f2e4cbba74cdcde1d7f9104bb0cb645a7faf993071e09740b246d0f",
@@ -205,10 +208,13 @@ def test_serialize_message_junk_is_tolerated_only_when_asked(ros: SimpleNamespac
 
 @pytest.mark.ros
 def test_msg_constants_match_core_enums(ros: SimpleNamespace) -> None:
-    from platoon.types import CommandKind, EventKind, Role, VehicleClass
+    from platoon.types import CommandKind, EventKind, LinkMode, Role, VehicleClass
 
     for role in Role:
         assert getattr(ros.msgs.V2VBeacon, f"ROLE_{role.name}") == role.value
+    for mode in LinkMode:
+        assert getattr(ros.msgs.V2VBeacon, f"LINK_{mode.name}") == mode.value
+        assert getattr(ros.msgs.WorldState, f"LINK_{mode.name}") == mode.value
     for kind in CommandKind:
         assert getattr(ros.msgs.PlatoonCommand, f"KIND_{kind.name}") == kind.value
     for cls in VehicleClass:
@@ -245,6 +251,7 @@ def test_world_arrays_are_typed_for_rclpy(ros: SimpleNamespace) -> None:
         "platoon_id": "I",
         "role": "B",
         "fuel_rate_lps": "d",
+        "link_mode": "B",
     }
     assert STATUSES.to_msg(STATUS).member_ids.typecode == "I"
     empty = FORMATION_STEPS.to_msg(replace(FORMATION_STEP, vehicle_ids=(), command_seqs=()))
@@ -327,6 +334,7 @@ def test_beacon_to_msg_rejects_non_finite(ros: SimpleNamespace, field: str, bad:
         (replace(BEACON, vehicle_id=-1), BEACONS, "Beacon.vehicle_id"),
         (replace(BEACON, platoon_index=2**16), BEACONS, "Beacon.platoon_index"),
         (replace(BEACON, role=9), BEACONS, "Beacon.role"),
+        (replace(BEACON, link_mode=4), BEACONS, "Beacon.link_mode"),
         (replace(BEACON, length_m=1e39), BEACONS, "Beacon.length_m"),
         (replace(BEACON, seq=1.5), BEACONS, "Beacon.seq"),
         (replace(SENSING, gap_m=math.nan), SENSINGS, "Sensing.gap_m"),
@@ -381,8 +389,10 @@ def test_to_msg_rejects(
         ("vehicle_id", np.array([1, 2, 2**32, 4]), "vehicle_id[2]"),
         ("lane", np.array([0, 128, 0, 0]), "lane[1]"),
         ("role", np.array([0, 1, 7, 0]), "role[2]"),
+        ("link_mode", np.array([0, 4, 0, 0]), "link_mode[1]"),
         ("vehicle_class", np.array([0, 1, 2, 0]), "vehicle_class[2]"),
         ("speed_mps", np.array([1.0, 2.0]), "speed_mps"),
+        ("link_mode", np.array([0, 1]), "link_mode"),
         ("platoon_id", np.array([0.5, 1.0, 1.0, 0.0]), "platoon_id"),
         ("platoon_id", np.zeros(0), "platoon_id"),
         ("accel_mps2", np.zeros((4, 1)), "accel_mps2"),
@@ -415,6 +425,7 @@ def test_from_msg_accepts_any_object_with_the_fields() -> None:
         (BEACON, "position_m", math.inf, BEACONS, "V2VBeacon.position_m"),
         (BEACON, "length_m", -math.inf, BEACONS, "V2VBeacon.length_m"),
         (BEACON, "role", 4, BEACONS, "V2VBeacon.role"),
+        (BEACON, "link_mode", 4, BEACONS, "V2VBeacon.link_mode"),
         (SENSING, "spacing_m", math.nan, SENSINGS, "Sensing.spacing_m"),
         (COMMAND, "kind", 9, COMMANDS, "PlatoonCommand.kind"),
         (
@@ -441,7 +452,7 @@ def test_from_msg_rejects(
     with pytest.raises(InvalidMessageError) as exc:
         channel.from_msg(msg)
     assert _one_line(exc).startswith(f"{where}: ")
-    if field not in ("role", "kind", "vehicle_ids"):  # (these cannot become a dataclass)
+    if field not in ("role", "kind", "link_mode", "vehicle_ids"):  # (cannot be a dataclass)
         channel.from_msg(msg, validate=False)  # the caller may opt out
 
 
@@ -482,6 +493,7 @@ def test_sensing_speed_cap_is_inf_without_the_flag() -> None:
         ("fuel_rate_lps", np.array([1.0, 1.0, 1.0, -np.inf]), "fuel_rate_lps[3]"),
         ("length_m", np.array([np.nan, 1.0, 1.0, 1.0], dtype=np.float32), "length_m[0]"),
         ("role", np.array([0, 0, 0, 5]), "role[3]"),
+        ("link_mode", np.array([0, 0, 9, 0]), "link_mode[2]"),
         ("vehicle_class", np.array([3, 0, 0, 0]), "vehicle_class[0]"),
         ("lane", np.array([0, 0, 0]), "lane"),
     ],

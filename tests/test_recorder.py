@@ -44,6 +44,7 @@ ROUNDS = 300
 LATE_FROM = 100  # /vehicle_3/sensing is created at this round
 MATCH_TIMEOUT_S = 10.0
 PARAMS_TOPIC = VEHICLE_PARAMS.topic_for(7)
+BEACON_TOPIC = BEACONS.topic_for(7)
 
 
 @pytest.fixture
@@ -118,7 +119,7 @@ class Traffic:
         self.Time, self.Header = Time, Header
         self.types = {
             CLOCK.topic: (Clock, CLOCK.profile()),
-            BEACONS.topic: (V2VBeacon, BEACONS.profile()),
+            BEACON_TOPIC: (V2VBeacon, BEACONS.profile()),
             SENSING.topic_for(7): (Sensing, SENSING.profile()),
             COMMAND.topic_for(7): (PlatoonCommand, COMMAND.profile()),
             STATUS.topic: (PlatoonStatus, STATUS.profile()),
@@ -151,7 +152,7 @@ class Traffic:
         n = i % 4  # 0 .. 3 vehicles: empty sequences too
         if topic == CLOCK.topic:
             return cls(clock=h.stamp)
-        if topic == BEACONS.topic:
+        if topic == BEACON_TOPIC:
             return cls(
                 header=h,
                 vehicle_id=7,
@@ -353,7 +354,7 @@ def test_recorder_records_everything_and_stops_cleanly(
     assert qos_of[PARAMS_TOPIC]["durability"] == "transient_local"
     assert qos_of[PARAMS_TOPIC]["depth"] == 1
     assert {q["reliability"] for q in qos_of.values()} == {"reliable"}
-    assert qos_of[BEACONS.topic]["depth"] == qos.LOCKSTEP_DEPTH
+    assert qos_of[BEACON_TOPIC]["depth"] == qos.BEACON_LOCKSTEP.depth
     for topic, item in qos_of.items():  # as the channel table has it
         known = of_topic(topic)
         assert known is not None and item == qos.offered_qos_dict(known.qos), topic
@@ -377,13 +378,13 @@ def test_sigkill_in_lockstep_loses_at_most_the_step_in_flight_and_repair_mends_i
     with process(recorder, env, tmp_path / "rec.log") as rec:
         rec.wait_line(READY, 20.0)
         traffic = Traffic(ros_node)
-        pubs = [traffic.pubs[t] for t in (CLOCK.topic, WORLD_STATE.topic, BEACONS.topic)]
+        pubs = [traffic.pubs[t] for t in (CLOCK.topic, WORLD_STATE.topic, BEACON_TOPIC)]
         _wait_matched(pubs)
         # As a lockstep world paces it: a step's clock and state, then its nodes' answers (a
         # beacon), the next step once they are in; after step last - 1, the world waits for
         # the answers (0.3 s), starts step `last`, and the recorder is killed.
         for i in range(last):
-            for topic in (CLOCK.topic, WORLD_STATE.topic, BEACONS.topic):
+            for topic in (CLOCK.topic, WORLD_STATE.topic, BEACON_TOPIC):
                 traffic.publish(topic, i)
             time.sleep(0.01)
         time.sleep(0.3)
@@ -401,14 +402,14 @@ def test_sigkill_in_lockstep_loses_at_most_the_step_in_flight_and_repair_mends_i
                     channels[record.id] = record
                 elif isinstance(record, Message):
                     topic = channels[record.channel_id].topic
-                    if topic in (WORLD_STATE.topic, BEACONS.topic):
+                    if topic in (WORLD_STATE.topic, BEACON_TOPIC):
                         msg: Any = decode.deserialize(record.data, _type_of(topic))
                         steps[topic].append(int(msg.step))
     except Exception:  # the cut: EndOfFile, a short chunk, ...
         pass
     # Every state before the one in flight, and every answer before the last step's.
     assert steps[WORLD_STATE.topic][:last] == list(range(last)), steps[WORLD_STATE.topic][-3:]
-    assert steps[BEACONS.topic][: last - 1] == list(range(last - 1)), steps[BEACONS.topic][-3:]
+    assert steps[BEACON_TOPIC][: last - 1] == list(range(last - 1)), steps[BEACON_TOPIC][-3:]
     assert not RunReader(run_dir).finished  # no footer, no summary
     assert not (run_dir / "metadata.yaml").exists()
 

@@ -93,7 +93,7 @@ def test_recording_opens_everywhere_and_every_message_decodes(lockstep_run: Path
     for topic in (
         "/clock",
         "/world/state",
-        "/v2v/beacons",
+        "/vehicle_1/beacon",
         "/platoon/formation_step",
         "/platoon/status",
         "/vehicle_1/sensing",
@@ -288,8 +288,8 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
     )
     recorded = [
         raw
-        for _, _, msg, raw in messages(lockstep_run, "/v2v/beacons")
-        if msg.vehicle_id == vid and msg.seq > 0
+        for _, _, msg, raw in messages(lockstep_run, f"/vehicle_{vid}/beacon")
+        if msg.seq > 0
     ]
     assert commands[f"/vehicle_{vid}/command"] >= 1 and len(recorded) > 100
 
@@ -316,7 +316,9 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
     )
     try:
         node = Node("replay_probe", context=context)
-        node.create_subscription(V2VBeacon, BEACONS.topic, got.append, BEACONS.profile(), raw=True)
+        node.create_subscription(
+            V2VBeacon, BEACONS.topic_for(vid), got.append, BEACONS.profile(), raw=True
+        )
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         replay = subprocess.Popen(
@@ -429,7 +431,9 @@ def test_corridor_lockstep_run_equals_embedded_run(corridor_runs: tuple[Path, Pa
 def test_corridor_recording_replays_and_renders(corridor_runs: tuple[Path, Path]) -> None:
     """Beacons carry the lane; the world's sensing tells a ramp CAV its lane; render draws it."""
     lockstep, _ = corridor_runs
-    beacon_lanes = {int(m.lane) for _, _, m, _ in messages(lockstep, "/v2v/beacons")}
+    beacon_lanes = {
+        int(m.lane) for t, _, m, _ in messages(lockstep, "/vehicle_") if t.endswith("/beacon")
+    }
     assert -1 in beacon_lanes and 2 in beacon_lanes
     walls = [
         m

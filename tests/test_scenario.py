@@ -11,9 +11,12 @@ import yaml
 
 from platoon.scenario import load
 from platoon.scenario.schema import (
+    SPEC_CHANNEL,
     SPEC_CONTROLLER,
+    SPEC_DEGRADATION,
     SPEC_DEMAND,
     SPEC_PLATOONING,
+    SPEC_RADAR,
     SPEC_ROAD,
     SPEC_VEHICLE,
 )
@@ -21,6 +24,7 @@ from tools.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "scenarios" / "default.yaml"
+V2X_SPECS = {"channel": SPEC_CHANNEL, "radar": SPEC_RADAR, "degradation": SPEC_DEGRADATION}
 
 # (field path, bad value): every field of every section, plus cross-field rules.
 BAD = [
@@ -30,6 +34,8 @@ BAD = [
     *[(("controller", k), 0.0) for k in SPEC_CONTROLLER],
     *[(("platooning", k), -3) for k in SPEC_PLATOONING],
     *[(("demand", k), -5) for k in SPEC_DEMAND],
+    *[((section, k), -1.0) for section, spec in V2X_SPECS.items() for k in spec],
+    *[((section, k), "often") for section, spec in V2X_SPECS.items() for k in spec],
     (("demand", "cav_share"), 1.01),
     (("demand", "arrivals"), "sometimes"),
     (("platooning", "max_size"), 2.5),
@@ -181,9 +187,7 @@ def test_fleet_section() -> None:
     })  # fmt: skip
     fleet = parse(doc).fleet
     assert fleet.by_class[VehicleClass.HUMAN] == Overrides(mass_kg=1800.0, power_kw=120.0)
-    assert fleet.overrides_of(7, VehicleClass.CAV) == Overrides(
-        time_gap_s=1.2, gain_per_s=0.7
-    )
+    assert fleet.overrides_of(7, VehicleClass.CAV) == Overrides(time_gap_s=1.2, gain_per_s=0.7)
     assert fleet.overrides_of(9, VehicleClass.HUMAN).mass_kg == 2000.0
     assert fleet.overrides_of(3, VehicleClass.HUMAN).time_gap_s is None
 
@@ -240,3 +244,90 @@ def test_scenario_errors_are_usage_errors() -> None:
     err = ScenarioError("demand.cav_share", "must be >= 0 and <= 1, got 2")
     assert isinstance(err, UsageError) and err.field == "demand.cav_share"
     assert str(err) == "demand.cav_share: must be >= 0 and <= 1, got 2"
+
+
+# ---- V2X: channel, radar, degradation (issue 9) ----------------------------------------------
+def test_v2x_sections_default_to_a_perfect_link() -> None:
+    from platoon.behaviour.degradation import Degradation
+    from platoon.comms import Channel, Radar
+    from platoon.engine import V2x
+
+    v2x = load(DEFAULT).v2x
+    assert v2x == V2x(Channel(), Radar(), Degradation())
+    assert (v2x.channel, v2x.radar, v2x.degradation) == (Channel(), Radar(), Degradation())
+    assert v2x.channel.perfect(0.1) and v2x.radar.perfect
+    for path in sorted((ROOT / "scenarios").glob("*.yaml")):  # every file loads with them
+        assert isinstance(load(path).v2x, V2x), path
+
+
+def test_v2x_sections_are_read() -> None:
+    from platoon.behaviour.degradation import Degradation
+    from platoon.comms import Channel, Radar
+    from platoon.scenario import parse
+
+    doc = yaml.safe_load(DEFAULT.read_text())
+    doc["channel"] = {
+        "rate_hz": 5,
+        "range_m": float("inf"),
+        "latency_s": 0.1,
+        "jitter_s": 0.05,
+        "loss": 0.2,
+        "burst_enter": 0.01,
+        "burst_exit": 0.5,
+        "burst_loss": 0.9,
+    }
+    doc["radar"] = {"gap_noise_m": 0.3, "speed_noise_mps": 0.1}
+    doc["degradation"] = {"fresh_s": 0.3, "recover_s": 2, "radar_time_gap_s": 1.5}
+    v2x = parse(doc).v2x
+    assert v2x.channel == Channel(5.0, float("inf"), 0.1, 0.05, 0.2, 0.01, 0.5, 0.9)
+    assert v2x.radar == Radar(gap_noise_m=0.3, speed_noise_mps=0.1)
+    assert v2x.degradation == Degradation(fresh_s=0.3, recover_s=2.0, radar_time_gap_s=1.5)
+    doc["channel"] = {"range_m": 300}  # a partial section: the rest are the defaults
+    assert parse(doc).v2x.channel == Channel(range_m=300.0)
+
+
+@pytest.mark.parametrize(
+    ("section", "values", "field"),
+    [
+        ("channel", {"loss": 1.5}, "channel.loss"),
+        ("channel", {"loss": float("nan")}, "channel.loss"),
+        ("channel", {"rate_hz": 0.5}, "channel.rate_hz"),
+        ("channel", {"rate_hz": 11}, "channel.rate_hz"),
+        ("channel", {"range_m": 0}, "channel.range_m"),
+        ("channel", {"latency_s": 10.5}, "channel.latency_s"),
+        ("channel", {"jitter_s": float("inf")}, "channel.jitter_s"),
+        ("channel", {"burst_enter": 1.1}, "channel.burst_enter"),
+        ("channel", {"burst_exit": 0}, "channel.burst_exit"),
+        ("channel", {"burst_loss": -0.1}, "channel.burst_loss"),
+        ("channel", {"loss": "often"}, "channel.loss"),
+        ("channel", {"los": 0.5}, "channel.los"),  # an unknown key (a typo)
+        ("channel", [0.5], "channel"),
+        ("radar", {"gap_noise_m": 11}, "radar.gap_noise_m"),
+        ("radar", {"speed_noise_mps": -1}, "radar.speed_noise_mps"),
+        ("radar", {"noise": 1}, "radar.noise"),
+        ("degradation", {"fresh_s": 0}, "degradation.fresh_s"),
+        ("degradation", {"fresh_s": 5.5}, "degradation.fresh_s"),
+        ("degradation", {"recover_s": 61}, "degradation.recover_s"),
+        ("degradation", {"radar_time_gap_s": 0.05}, "degradation.radar_time_gap_s"),
+        ("degradation", {"stale_s": 1}, "degradation.stale_s"),
+    ],
+)
+def test_bad_v2x_values_name_the_field(section: str, values: object, field: str) -> None:
+    from platoon.scenario import ScenarioError, parse
+
+    with pytest.raises(ScenarioError) as err:
+        parse(with_value((section,), values))
+    assert err.value.field == field, err.value
+    assert str(err.value).startswith(f"{field}: ") and "\n" not in str(err.value)
+
+
+def test_v2x_bounds_are_inclusive_where_the_spec_says() -> None:
+    from platoon.scenario import parse
+
+    edges = [("channel", {"loss": 1, "rate_hz": 10, "burst_exit": 1, "latency_s": 0}),
+             ("channel", {"rate_hz": 1, "burst_enter": 1, "burst_loss": 0}),
+             ("radar", {"gap_noise_m": 10, "speed_noise_mps": 0}),
+             ("degradation", {"fresh_s": 5, "recover_s": 0, "radar_time_gap_s": 0.1})]  # fmt: skip
+    for section, values in edges:
+        got = getattr(parse(with_value((section,), values)).v2x, section)
+        assert {k: getattr(got, k) for k in values} == values, (section, got)

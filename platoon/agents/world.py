@@ -142,4 +142,4 @@ def dead_reckon(beacon: Beacon, at_s: float) -> ReportedState:
         x, v_end = beacon.position_m + v * v / (-2.0 * a), 0.0
     else:
         x, v_end = beacon.position_m + v * ahead_s + 0.5 * a * ahead_s**2, v + a * ahead_s
-    return ReportedState(x, v_end, a, beacon.role, beacon.platoon_id)
+    return ReportedState(x, v_end, a, beacon.role, beacon.platoon_id, beacon.link_mode)
