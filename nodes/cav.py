@@ -16,6 +16,7 @@ Run one by hand (the world waits for it): platoon cav --scenario S.yaml --id 7
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from typing import Any
@@ -41,6 +42,7 @@ from nodes.common import (
 from platoon.agents.cav import CavAgent
 from platoon.agents.radio import RealtimeRadio
 from platoon.behaviour.stability import stabilised
+from platoon.comms.channel import V2V_BOOKS_PREFIX, V2vCounts
 from platoon.engine import Overrides, V2x
 from platoon.errors import UsageError
 from platoon.model.params import Model
@@ -223,6 +225,8 @@ class CavNode(Node):
             self.get_logger().warning(f"ignored bad sensing: {exc}")
             return
         if not sensing.on_road:
+            if not self.done:
+                self._report_radio()
             self.done = True
             return
         if self.mode is Mode.LOCKSTEP:
@@ -230,6 +234,13 @@ class CavNode(Node):
             self._try_step()
         else:
             self._latest_sensing = (time.monotonic(), sensing)
+
+    def _report_radio(self) -> None:
+        """The radio's books, one line on stdout (the launcher adds them up for summary.json)."""
+        books = V2vCounts()
+        books.merge(self.agent.v2v)
+        books.merge(self.radio.counts)
+        print(V2V_BOOKS_PREFIX + json.dumps(books.to_json(self.agent.vehicle_id)), flush=True)
 
     def _listen_to(self, sender: int) -> None:
         """Subscribe to the beacons of the vehicle ahead (kept for a few recent ones: vehicles
@@ -296,8 +307,9 @@ class CavNode(Node):
             return
         now = time.monotonic()
         received, sensing = latest
+        now_s = self.get_clock().now().nanoseconds * 1e-9
         if sensing.fallback:
-            self._beacon_pub.publish(BEACONS.to_msg(self.agent.adopt(sensing)))
+            self._beacon_pub.publish(BEACONS.to_msg(self.agent.adopt(sensing, now_s)))
             return
         self.agent.spawn(sensing)
         if sensing.valid and sensing.ahead_id > 0:
@@ -306,7 +318,6 @@ class CavNode(Node):
         self.agent.burst_bits = self.radio.burst_bits
         self.agent.stop_safely(now - received > self.stale_after_s)
         spacing = sensing.own_position_m + sensing.spacing_m - self.agent.position_m
-        now_s = self.get_clock().now().nanoseconds * 1e-9
         newest = self.radio.newest(sensing.ahead_id, now)
         beacon = self.agent.step(sensing, spacing_m=spacing, now_s=now_s, v2v=newest)
         self._beacon_pub.publish(BEACONS.to_msg(beacon))

@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import rclpy
 from platoon_msgs.msg import FormationStep as FormationStepMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import Sensing as SensingMsg  # type: ignore[attr-defined]
@@ -43,18 +42,27 @@ from nodes.common import (
     run_nodes,
     spin_until,
 )
+from platoon.agents.watchdog import Verdict, Watchdog
 from platoon.agents.world import (
-    dead_reckon,
     finish,
     implausible,
     sensings,
     snapshot,
+    step_events,
 )
 from platoon.engine import ReportedState, SimConfig, Simulation, planned_cav_ids
+from platoon.engine.summary import percentiles_ms, run_summary
 from platoon.errors import RunFailedError
-from platoon.metrics import moe
 from platoon.road.traffic import Neighbours
-from platoon.types import Beacon, EventKind, FormationStep, VehicleClass, WorldEvent, WorldSnapshot
+from platoon.types import (
+    Beacon,
+    EventKind,
+    FormationStep,
+    LinkMode,
+    VehicleClass,
+    WorldEvent,
+    WorldSnapshot,
+)
 from platoon_msgs_py import channels
 from platoon_msgs_py.channels import (
     BEACONS,
@@ -74,18 +82,6 @@ from tools.isolation import GRAPH_CHECK_S, LINGER_S, another_run
 RECORDER_NODE = "platoon_recorder"
 
 
-def _percentiles(latency_ns: list[int]) -> dict[str, float] | None:
-    if not latency_ns:
-        return None
-    ms = np.asarray(latency_ns, dtype=np.float64) / 1e6
-    return {
-        "median": float(np.median(ms)),
-        "p99": float(np.percentile(ms, 99)),
-        "max": float(ms.max()),
-        "samples": int(ms.size),
-    }
-
-
 class WorldNode(Node):
     """The traffic world around one engine (single-lane or corridor)."""
 
@@ -96,6 +92,11 @@ class WorldNode(Node):
             "cav_timeout_s",
             timeout_s,
             describe("wall time a CAV may take to answer before the world takes it over, s"),
+        )
+        self.declare_parameter(
+            "deadline_steps",
+            5,
+            describe("real time: steps a CAV may miss before the platform's watchdog brakes it"),
         )
         self.config = config
         self.mode = mode
@@ -128,6 +129,10 @@ class WorldNode(Node):
         self._entered_at: dict[int, float] = {}
         self._told_goodbye: set[int] = set()
         self._latency_ns: list[int] = []  # V2V beacon latency, CAV -> world (DDS timestamps)
+        deadline_s = float(self.get_parameter("deadline_steps").value) * config.model.step_s
+        self.watchdog = Watchdog(deadline_s, self.timeout_s)
+        self._fallback_detail: dict[int, str] = {}
+        self._changes_told = 0  # link-mode changes of the engine published as events so far
 
     # ---- inputs -------------------------------------------------------------------------------
     def _on_beacon(self, msg: V2VBeacon, info: Any) -> None:
@@ -187,7 +192,7 @@ class WorldNode(Node):
         event = WorldEvent(self.sim.step_index, self.sim.time_s, kind, vid, detail)
         self.events.append(event)
         self._event_pub.publish(WORLD_EVENTS.to_msg(event))
-        if kind in (EventKind.TAKEOVER, EventKind.COLLISION):
+        if kind in (EventKind.TAKEOVER, EventKind.COLLISION, EventKind.FALLBACK):
             self.get_logger().warning(f"{kind.name.lower()} of vehicle {vid}: {detail}")
 
     def _publish_state(self) -> WorldSnapshot:
@@ -217,20 +222,6 @@ class WorldNode(Node):
         self.taken_over.add(vid)
         self.sim.take_over(vid)
         self._event(EventKind.TAKEOVER, vid, reason)
-
-    def _book_exits_and_collisions(self, before: WorldSnapshot, collisions_before: int) -> None:
-        on_road = set(self.sim.vehicles["vehicle_id"].tolist())
-        for vid, cls in zip(
-            before.vehicle_id.tolist(), before.vehicle_class.tolist(), strict=True
-        ):
-            if vid not in on_road:
-                self._event(EventKind.EXIT, vid, "left the road")
-                if cls == VehicleClass.CAV and vid in self._sensing_pubs:
-                    self._say_goodbye(vid)
-        if self.sim.collisions > collisions_before:
-            self._event(
-                EventKind.COLLISION, 0, f"{self.sim.collisions - collisions_before} new contact(s)"
-            )
 
     def _say_goodbye(self, vid: int) -> None:
         from platoon.types import Sensing
@@ -367,7 +358,13 @@ class WorldNode(Node):
     ) -> None:
         collisions = self.sim.collisions
         finish(self.sim, view, reported)
-        self._book_exits_and_collisions(snap, collisions)
+        told, self._changes_told = self._changes_told, len(self.sim.link_changes)
+        for kind, vid, detail in step_events(self.sim, snap, collisions, told):
+            if kind is EventKind.FALLBACK:
+                detail = self._fallback_detail.pop(vid, detail)
+            self._event(kind, vid, detail)
+            if kind is EventKind.EXIT and vid in self._sensing_pubs:
+                self._say_goodbye(vid)
 
     def _goodbye_all(self) -> None:
         """Tell every CAV node still waiting (on the road, or taken over) that the run is over."""
@@ -376,8 +373,10 @@ class WorldNode(Node):
                 self._say_goodbye(vid)
 
     def run_realtime(self, executor: SingleThreadedExecutor) -> int:
-        """Step on the wall clock: every tick, the latest beacon of each CAV is its state."""
+        """Step on the wall clock: every tick, each CAV's latest beacon (dead-reckoned to the
+        tick) is its state, as the platform's watchdog allows (`platoon.agents.watchdog`)."""
         dt = self.config.model.step_s
+        self.sim.models_links = False  # each CAV's radio and clock decide; its beacon says
         self.started_wall_s = time.monotonic()
         next_tick = self.started_wall_s
         while not self.sim.done and rclpy.ok():
@@ -385,25 +384,10 @@ class WorldNode(Node):
             self._admit_realtime()
             view = self.sim.begin_step()
             snap = self._publish_state()
-            now = time.monotonic()
-            reported = {}
-            for vid in self._live_cavs(snap):
-                if vid not in self._hello and vid not in self._beacons:
-                    self.take_over(vid, "its node never came up")
-                    continue
-                seen = self._beacon_seen_s.get(vid)
-                if seen is not None and now - seen > self.timeout_s:
-                    self.take_over(vid, f"no beacon for {now - seen:.1f} s")
-                    continue
-                beacon = self._beacons.get(vid)
-                if (
-                    beacon is not None
-                    and seen is not None
-                    and seen >= self._entered_at.get(vid, 0.0)
-                ):
-                    reported[vid] = dead_reckon(beacon, snap.stamp_s + dt)
-            for s in sensings(self.sim, view, self.command_seq):
-                if s.vehicle_id in reported or s.vehicle_id not in self.taken_over:
+            reported = self._watch(snap, snap.stamp_s + dt)
+            fallback = frozenset(self.watchdog.fallback_since_s)
+            for s in sensings(self.sim, view, self.command_seq, fallback):
+                if s.vehicle_id not in self.taken_over:
                     self._sensing_pub(s.vehicle_id).publish(SENSING.to_msg(s))
             self._finish(view, snap, reported)
             next_tick += dt
@@ -414,6 +398,40 @@ class WorldNode(Node):
         self._goodbye_all()
         return 0
 
+    def _watch(self, snap: WorldSnapshot, at_s: float) -> dict[int, ReportedState]:
+        """The watchdog's verdict on every live CAV; the states to follow this tick."""
+        now, reported = time.monotonic(), {}
+        index = {v: i for i, v in enumerate(snap.vehicle_id.tolist())}
+        for vid in self._live_cavs(snap):
+            if vid not in self._hello and vid not in self._beacons:
+                self.take_over(vid, "its node never came up")
+                continue
+            entered = self._entered_at.get(vid, 0.0)
+            seen = self._beacon_seen_s.get(vid)
+            seen = seen if seen is not None and seen >= entered else None
+            if seen is None and now - entered <= self.watchdog.deadline_s:
+                continue  # just entered: its first beacon is on its way (the engine drives)
+            i = index[vid]
+            decision = self.watchdog.decide(
+                vid,
+                now,
+                seen,
+                self._beacons.get(vid),
+                float(snap.position_m[i]),
+                float(snap.speed_mps[i]),
+                at_s,
+                self.sim.model_of(vid, VehicleClass.CAV),
+            )
+            verdict = decision.verdict
+            if verdict is Verdict.TAKEOVER:
+                self.take_over(vid, decision.detail)
+            elif verdict is Verdict.FALLBACK:
+                self._fallback_detail[vid] = decision.detail
+                self.sim.set_link_mode(vid, LinkMode.FALLBACK)
+            elif decision.state is not None:  # REPORT, HANDBACK
+                reported[vid] = decision.state
+        return reported
+
     def _admit_realtime(self) -> None:
         for vid in self.sim.upcoming_cav_ids():
             self._sensing_pub(vid)
@@ -422,30 +440,12 @@ class WorldNode(Node):
     # ---- results ------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         """The run's measures and bookkeeping (summary.json)."""
-        result = self.sim.result()
-        wall = self.finished_wall_s - self.started_wall_s
-        simulated_s = result.steps * self.config.model.step_s
         return {
-            "lane_changes": result.lane_changes,
-            "string_stability": self.sim.notes,
-            "missed_exits": result.missed_exits,
+            **run_summary(self.sim, self.finished_wall_s - self.started_wall_s),
             "mode": str(self.mode),
-            "seed": self.config.seed,
-            "duration_s": self.config.duration_s,
-            "step_s": self.config.model.step_s,
-            "vehicles": int(result.trips.size),
             "cav_nodes_expected": len(self.expected_cavs),
-            "on_road_at_end": result.on_road_at_end,
-            "queued_at_end": result.queued_at_end,
-            "collisions": result.collisions,
-            "min_gap_m": result.min_gap_m,
             "takeovers": sorted(self.taken_over),
-            "moe": moe(result.trips),
-            "wall_time_s": wall,
-            "v2v_latency_ms": _percentiles(self._latency_ns),
-            "simulated_s": simulated_s,
-            "real_time_factor": simulated_s / wall if wall > 0 else None,
-            **self.sim.v2x_summary(),
+            "v2v_latency_ms": percentiles_ms(self._latency_ns),
         }
 
 

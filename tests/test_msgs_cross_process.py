@@ -133,6 +133,7 @@ def expected() -> dict[str, Any]:
             platoon_id=np.array([3, 0, 3], dtype=np.int64),
             role=np.array([1, 0, 2], dtype=np.int64),
             fuel_rate_lps=np.array([0.0021, 0.0055, 0.0019]),
+            link_mode=np.array([0, 0, 1], dtype=np.int64),
         ),
         "empty_world": WorldSnapshot(step=123, stamp_s=12.3, collisions=0),
         "formation_step": FormationStep(
@@ -156,7 +157,7 @@ def plan() -> list[tuple[str, Any, str, str, bool]]:
     """(key, channel, topic, expected key, raw) of every subscription the test makes; the
     publisher sends each key's expected value once per topic."""
     return [
-        ("beacon", BEACONS, BEACONS.topic, "beacon", False),
+        ("beacon", BEACONS, BEACONS.topic_for(VEHICLE), "beacon", False),
         ("sensing", SENSING, SENSING.topic_for(VEHICLE), "sensing", False),
         ("command", COMMAND, COMMAND.topic_for(VEHICLE), "command", False),
         ("status", STATUS, STATUS.topic, "status", False),
@@ -285,7 +286,13 @@ def test_every_message_type_crosses_processes(
         subs = [(_msg_class(c), t, c.profile(), k, r) for k, c, t, _, r in plan()]
         subs += [
             # raw CDR as a recorder gets it; best effort accepts reliable publishers too
-            (V2VBeacon, BEACONS.topic, BEACONS.profile(lockstep=False), "beacon_raw", True),
+            (
+                V2VBeacon,
+                BEACONS.topic_for(VEHICLE),
+                BEACONS.profile(lockstep=False),
+                "beacon_raw",
+                True,
+            ),
             (WorldState, WORLD_STATE.topic, WORLD_STATE.profile(), "world_raw", True),
             (WorldState, EMPTY_WORLD_TOPIC, WORLD_STATE.profile(), "empty_world_raw", True),
             (

@@ -16,7 +16,8 @@ counts once, its last copy), on the ``sim_time`` duration timeline (the message'
   s_j and each vehicle's h_des from ``RUN_DIR/scenario.yaml`` (:func:`platoon.scenario.load`:
   its fleet) and the parameters each CAV node announced (``/vehicle_<id>/params``), else
   the defaults of :mod:`platoon.model.params`. All ``rr.Scalars``, sent a column per series.
-- ``events``: takeovers and collisions from ``/world/events`` as ``rr.TextLog``.
+- ``events``: takeovers, collisions, degradations (radar-only, recovered, safe stop), the
+  watchdog's fallbacks and hand-backs from ``/world/events`` as ``rr.TextLog``.
 
 The default blueprint puts the road on top and a time-series view per quantity below, each
 showing the whole run (:data:`WHOLE_RUN`; the viewer would show 30 s around the time cursor,
@@ -167,7 +168,7 @@ def read_run(run_dir: Path) -> tuple[Frames, list[Event]]:
                 parts.append(np.asarray(getattr(msg, name)))
         else:
             ev: Any = decode.deserialize(message.data, msgtype)
-            if int(ev.kind) in (EventKind.TAKEOVER, EventKind.COLLISION):
+            if int(ev.kind) in SHOWN_EVENTS:
                 events.append(
                     Event(
                         _stamp_ns(ev),
@@ -409,16 +410,23 @@ def _log_series(
     return vehicle_ids
 
 
+#: The events the view shows (entering and leaving are in the road view already).
+SHOWN_EVENTS = frozenset(EventKind) - {EventKind.ENTER, EventKind.EXIT}
+_INFO = {EventKind.COOPERATIVE, EventKind.HANDBACK}
+
+
 def _log_events(rec: rr.RecordingStream, events: list[Event]) -> None:
     if not events:
         return
-    names: dict[int, str] = {EventKind.TAKEOVER: "takeover", EventKind.COLLISION: "collision"}
     text = [
-        f"step {e.step}: {names[e.kind]} of vehicle {e.vehicle_id}"
-        + (f": {e.detail}" if e.detail else "")
+        f"step {e.step}: {EventKind(e.kind).name.lower().replace('_', ' ')} of vehicle "
+        f"{e.vehicle_id}" + (f": {e.detail}" if e.detail else "")
         for e in events
     ]
-    level = ["ERROR" if e.kind == EventKind.COLLISION else "WARN" for e in events]
+    level = [
+        "ERROR" if e.kind == EventKind.COLLISION else "INFO" if e.kind in _INFO else "WARN"
+        for e in events
+    ]
     rec.send_columns(
         "events",
         indexes=[_times(np.asarray([e.stamp_ns for e in events], dtype=np.int64))],

@@ -19,9 +19,11 @@ from typing import Any
 
 import yaml
 
+from platoon.comms.channel import V2V_BOOKS_PREFIX, V2vCounts
 from platoon.engine import SimConfig, Simulation, planned_cav_ids
+from platoon.engine.summary import run_summary
 from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
-from platoon.metrics import format_table, moe
+from platoon.metrics import format_table
 from platoon.scenario import parse
 from tools.isolation import DomainClaim, claim_domain
 from tools.launcher import Child, Launch
@@ -99,28 +101,7 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
 
 def _engine_summary(sim: Simulation, wall: float) -> dict[str, Any]:
     """summary.json of an in-process run."""
-    config, result = sim.config, sim.result()
-    simulated_s = result.steps * config.model.step_s
-    return {
-        "lane_changes": result.lane_changes,
-        "string_stability": sim.notes,
-        "missed_exits": result.missed_exits,
-        "seed": config.seed,
-        "duration_s": config.duration_s,
-        "step_s": config.model.step_s,
-        "vehicles": int(result.trips.size),
-        "on_road_at_end": result.on_road_at_end,
-        "queued_at_end": result.queued_at_end,
-        "collisions": result.collisions,
-        "min_gap_m": result.min_gap_m,
-        "takeovers": [],
-        "moe": moe(result.trips),
-        "wall_time_s": wall,
-        "simulated_s": simulated_s,
-        "real_time_factor": simulated_s / wall if wall > 0 else None,
-        "vehicle_updates_per_s": result.vehicle_updates / wall if wall > 0 else None,
-        **sim.v2x_summary(),
-    }
+    return {**run_summary(sim, wall), "takeovers": []}
 
 
 def _config(request: RunRequest) -> SimConfig:
@@ -247,11 +228,29 @@ def _distributed(
         launch.stop()
     summary: dict[str, Any] = json.loads(summary_path.read_text())
     summary_path.unlink()
+    if request.mode == "realtime":  # each CAV's radio and clock decided: their own books
+        summary["v2v"] = _cav_books(launch.children, config.model.step_s)
     summary["ros_domain_id"] = claim.domain_id
     summary["processes"] = {
         c.name: {"exit": c.poll(), "peak_rss_mb": round(c.peak_rss_mb, 1)} for c in launch.children
     }
     return summary
+
+
+def _cav_books(children: list[Any], step_s: float) -> dict[str, object]:
+    """The CAV nodes' V2V books (the lines they print as their vehicles leave), added up."""
+    total = V2vCounts()
+    for child in children:
+        path = child.log_path
+        if not child.name.startswith("cav") or path is None or not path.exists():
+            continue
+        for line in path.read_text(errors="replace").splitlines():
+            if line.startswith(V2V_BOOKS_PREFIX):
+                try:
+                    total.merge(V2vCounts.from_json(json.loads(line[len(V2V_BOOKS_PREFIX) :])))
+                except (ValueError, KeyError, TypeError):
+                    continue  # not ours to trust blindly: a malformed line adds nothing
+    return total.summary(step_s)
 
 
 def report(final: Path, summary: dict[str, Any]) -> str:

@@ -20,7 +20,7 @@ from platoon.engine.simulation import Simulation
 from platoon.model.dynamics import max_accel_mps2, min_accel_mps2
 from platoon.model.params import Model
 from platoon.road.traffic import Neighbours
-from platoon.types import Beacon, Sensing, VehicleClass, WorldSnapshot
+from platoon.types import Beacon, EventKind, LinkMode, Sensing, VehicleClass, WorldSnapshot
 
 
 def snapshot(sim: Simulation) -> WorldSnapshot:
@@ -104,6 +104,26 @@ def finish(sim: Simulation, view: Neighbours, reported: Mapping[int, ReportedSta
     """The world's end of a step: plan every vehicle (the reported ones are overwritten by
     what their CAVs report), move everyone."""
     sim.finish_step(view, sim.plan(view), reported)
+
+
+def step_events(
+    sim: Simulation, before: WorldSnapshot, collisions_before: int, changes_before: int
+) -> list[tuple[EventKind, int, str]]:
+    """What the world records of the step just finished: exits, new contacts, and the CAVs'
+    link-mode changes (a degradation, a recovery, a safe stop, the watchdog, a hand-back)."""
+    on_road = set(sim.vehicles["vehicle_id"].tolist())
+    events = [(EventKind.EXIT, v, "left the road") for v in before.vehicle_id.tolist()]
+    events = [e for e in events if e[1] not in on_road]
+    if sim.collisions > collisions_before:
+        contacts = f"{sim.collisions - collisions_before} new contact(s)"
+        events.append((EventKind.COLLISION, 0, contacts))
+    for change in sim.link_changes[changes_before:]:
+        detail = f"link {change.before.name.lower()} -> {change.after.name.lower()}"
+        if change.before is LinkMode.FALLBACK:
+            events.append((EventKind.HANDBACK, change.vehicle_id, "continues the fallback state"))
+        else:
+            events.append((EventKind[change.after.name], change.vehicle_id, detail))
+    return events
 
 
 def embedded_step(sim: Simulation, view: Neighbours) -> None:

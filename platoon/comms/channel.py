@@ -137,6 +137,10 @@ class Channel:
         return np.asarray(np.ceil(latency - 1e-9), dtype=np.int64)
 
 
+#: How a CAV node prints its radio's books when its vehicle leaves the road (one JSON line).
+V2V_BOOKS_PREFIX = "platoon-v2v-books: "
+
+
 @dataclass
 class V2vCounts:
     """What the radio did on the links the CAVs needed (the vehicle ahead): each beacon once."""
@@ -155,10 +159,39 @@ class V2vCounts:
         for age, count in zip(*np.unique(ages, return_counts=True), strict=True):
             self.age_steps[int(age)] = self.age_steps.get(int(age), 0) + int(count)
 
+    def merge(self, other: V2vCounts) -> None:
+        """Add another receiver's books (a run's CAV nodes, each counting its own)."""
+        self.sent += other.sent
+        self.delivered += other.delivered
+        self.dropped += other.dropped
+        for age, count in other.age_steps.items():
+            self.age_steps[age] = self.age_steps.get(age, 0) + count
+
+    def to_json(self, vehicle_id: int) -> dict[str, object]:
+        """One receiver's books as a CAV node prints them (`V2V_BOOKS_PREFIX`)."""
+        return {
+            "vehicle_id": vehicle_id,
+            "sent": self.sent,
+            "delivered": self.delivered,
+            "dropped": self.dropped,
+            "age_steps": {str(k): v for k, v in sorted(self.age_steps.items())},
+        }
+
+    @classmethod
+    def from_json(cls, data: dict[str, object]) -> V2vCounts:
+        """Books printed by `to_json` (ValueError, KeyError or TypeError if malformed)."""
+        ages = data["age_steps"]
+        if not isinstance(ages, dict):
+            raise TypeError("age_steps must be a mapping")
+        counts = {int(k): int(v) for k, v in ages.items()}
+        sent, delivered, dropped = (int(str(data[k])) for k in ("sent", "delivered", "dropped"))
+        return cls(sent, delivered, dropped, counts)
+
     def summary(self, step_s: float) -> dict[str, object]:
         """summary.json's `v2v`: counts and the beacon age at use (median, p99), s."""
         ages = np.repeat(
-            np.array(list(self.age_steps), np.float64), np.array(list(self.age_steps.values()))
+            np.array(list(self.age_steps), np.float64),
+            np.array(list(self.age_steps.values()), np.int64),
         )
         age = (
             {

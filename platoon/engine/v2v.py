@@ -66,6 +66,9 @@ class V2vMixin:
         self._beaconed: deque[_Beaconed] = deque(maxlen=self._window)
         self._radar_groups: dict[int, int] = {}
         self._perfect_v2v = v2x.channel.perfect(dt) and v2x.radar.perfect
+        #: the engine models the CAVs' perception and link modes (off in a real-time world,
+        #: where each CAV's own radio and clock decide and its beacon reports the mode)
+        self.models_links = True
 
     def _record_beacons(
         self, position_m: FloatArray, speed_mps: FloatArray, accel: FloatArray
@@ -125,7 +128,7 @@ class V2vMixin:
         radio booked; None if there is no CAV."""
         s, cfg = self._v, self.config
         rows = np.flatnonzero(s["vehicle_class"] == VehicleClass.CAV)
-        if rows.size == 0:
+        if rows.size == 0 or not self.models_links:
             return None
         v2x, dt, step = cfg.v2x, self.model.step_s, self.step_index
         if self._perfect_v2v:  # every beacon arrives at once: the inputs are the truth
@@ -172,6 +175,15 @@ class V2vMixin:
                     self.step_index, int(ids[k]), LinkMode(int(before[k])), LinkMode(int(after[k]))
                 )
             )
+
+    def set_link_mode(self, vehicle_id: int, mode: LinkMode) -> None:
+        """Impose a CAV's link mode (the world's watchdog: FALLBACK, and back), booked."""
+        s = self._v
+        hit = np.flatnonzero(s["vehicle_id"] == vehicle_id)
+        if hit.size and s["link_mode"][hit[0]] != mode:
+            before = s["link_mode"][hit].copy()
+            s["link_mode"][hit] = int(mode)
+            self._book_link_changes(s["vehicle_id"][hit], before, s["link_mode"][hit])
 
     def radar_group(self, group: int) -> int:
         """The planner group of a vehicle type under radar-only control: its time gap raised to
