@@ -25,6 +25,8 @@ from platoon_msgs_py import decode
 from platoon_msgs_py.channels import BEACONS, CLOCK, STATUS, WORLD_EVENTS, WORLD_STATE, of_topic
 from tools.runfile import RunWriter
 
+BEACON_TOPIC = BEACONS.topic_for(1)
+
 STEP_NS = 50_000_000
 STEPS = 40  # 1.95 s of log time
 
@@ -64,6 +66,7 @@ def _vehicles(n: int, offset: float) -> dict[str, np.ndarray[Any, Any]]:
         "platoon_id": np.where(k % 2 == 1, 1 + k // 6, 0).astype(np.uint32),
         "role": np.where(k % 2 == 1, np.where(k < 2, 1, 2), 0).astype(np.uint8),
         "fuel_rate_lps": np.full(n, 0.002),
+        "link_mode": np.zeros(n, np.uint8),
     }
 
 
@@ -87,7 +90,7 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
     plan = {
         CLOCK.topic: "rosgraph_msgs/msg/Clock",
         WORLD_STATE.topic: "platoon_msgs/msg/WorldState",
-        BEACONS.topic: "platoon_msgs/msg/V2VBeacon",
+        BEACON_TOPIC: "platoon_msgs/msg/V2VBeacon",
         STATUS.topic: "platoon_msgs/msg/PlatoonStatus",
         WORLD_EVENTS.topic: "platoon_msgs/msg/WorldEvent",
     }
@@ -120,8 +123,9 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
                     role=2 if v else 1,
                     seq=step + 1,
                     step=step,
+                    link_mode=0,
                 )
-                put(BEACONS.topic, ns, decode.serialize(beacon, plan[BEACONS.topic]))
+                put(BEACON_TOPIC, ns, decode.serialize(beacon, plan[BEACON_TOPIC]))
             if step % 10 == 5:
                 status = status_t(
                     header=_header(ns),
@@ -287,9 +291,9 @@ def test_replay_profile_is_the_offered_one_else_the_channel_table_s() -> None:
     from platoon_msgs_py.channels import VEHICLE_PARAMS
 
     offered = {"offered_qos_profiles": qos.offered_qos_yaml(qos.V2V)}
-    got = replay_profile(BEACONS.topic, offered)
+    got = replay_profile(BEACON_TOPIC, offered)
     assert (got.reliability, got.depth) == (ReliabilityPolicy.BEST_EFFORT, qos.V2V.depth)
-    for topic, channel in ((BEACONS.topic, BEACONS), ("/vehicle_4/params", VEHICLE_PARAMS)):
+    for topic, channel in ((BEACON_TOPIC, BEACONS), ("/vehicle_4/params", VEHICLE_PARAMS)):
         got = replay_profile(topic, {})  # no QoS in the recording: the table's (lockstep)
         assert got.reliability == ReliabilityPolicy.RELIABLE
         assert got.durability == DurabilityPolicy.TRANSIENT_LOCAL

@@ -292,6 +292,14 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
         if msg.seq > 0
     ]
     assert commands[f"/vehicle_{vid}/command"] >= 1 and len(recorded) > 100
+    # Its inputs: sensing, commands, and the V2V of the vehicles it had ahead (it waits for
+    # them in lockstep, and its channel decides which it received).
+    ahead = {
+        int(m.ahead_id)
+        for _, _, m, _ in messages(lockstep_run, f"/vehicle_{vid}/sensing")
+        if m.ahead_connected
+    }
+    ahead_beacons = [f"/vehicle_{a}/beacon" for a in sorted(ahead)]
 
     env = ros_env()
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
@@ -319,6 +327,8 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
         node.create_subscription(
             V2VBeacon, BEACONS.topic_for(vid), got.append, BEACONS.profile(), raw=True
         )
+        for topic in ahead_beacons:  # so that replay finds a subscriber on every topic
+            node.create_subscription(V2VBeacon, topic, lambda _: None, BEACONS.profile(), raw=True)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
         replay = subprocess.Popen(
@@ -329,10 +339,11 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
                 "replay",
                 str(lockstep_run),
                 "--rate",
-                "0",
+                "10",  # as fast as possible would outrun the beacons' keep-last history
                 "--topics",
                 f"/vehicle_{vid}/sensing",
                 f"/vehicle_{vid}/command",
+                *ahead_beacons,
                 "--wait-for-subscribers",
                 "1",
                 "--wait-timeout-s",

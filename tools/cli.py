@@ -8,6 +8,7 @@
     platoon study table3|table4 [--quick]      the paper's configuration study and MPR sweep
     platoon study check [--samples E:1 ...]    a study sample embedded and distributed, compared
     platoon stability [--out docs] [--quick]   the string-stability suite, docs/string_stability.md
+    platoon radio [--out docs] [--seeds N]      what the V2V channel costs, docs/v2v.md
     platoon report                             docs/results.md from the studies' outputs
     platoon keys --out DIR --vehicles 1-20     a run authority, keys and certificates (V2V)
 
@@ -50,6 +51,7 @@ NODE_COMMANDS = {
     "repair": "tools.runfile",
     "study": "studies.cli",
     "stability": "studies.string_stability",
+    "radio": "studies.radio",
     "report": "studies.report",
     "keys": "tools.keys",
 }

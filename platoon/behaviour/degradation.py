@@ -49,7 +49,8 @@ class Degradation:
         return min(math.floor(self.fresh_s / step_s + 1e-9) + 1, MAX_WINDOW_STEPS)
 
     def recover_steps(self, step_s: float) -> int:
-        """Steps of fresh data in a row that recover cooperative control."""
+        """R = recover_s / dt: a CAV whose data are fresh from step s on is cooperative again
+        at step s + R (fresh for recover_s, R + 1 fresh steps in a row)."""
         return max(1, math.ceil(self.recover_s / step_s - 1e-9))
 
 

@@ -65,8 +65,9 @@ class Channel:
     burst_loss: float = 1.0  #: drop probability in the bad state
 
     def period_steps(self, step_s: float) -> int:
-        """Steps between two beacons of one sender."""
-        return max(1, round(1.0 / (self.rate_hz * step_s)))
+        """Steps between two beacons of one sender: the nearest whole number, a tie to the
+        longer period (4 Hz at 0.1 s steps: 3 steps, 3.3 Hz)."""
+        return max(1, math.floor(1.0 / (self.rate_hz * step_s) + 0.5))
 
     def perfect(self, step_s: float) -> bool:
         """Every beacon of every step arrives at once: the channel changes nothing."""

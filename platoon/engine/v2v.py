@@ -69,6 +69,7 @@ class V2vMixin:
         #: the engine models the CAVs' perception and link modes (off in a real-time world,
         #: where each CAV's own radio and clock decide and its beacon reports the mode)
         self.models_links = True
+        self._mode_steps = np.zeros(len(LinkMode), np.int64)  #: CAV-steps by link mode
 
     def _record_beacons(
         self, position_m: FloatArray, speed_mps: FloatArray, accel: FloatArray
@@ -134,6 +135,7 @@ class V2vMixin:
         if self._perfect_v2v:  # every beacon arrives at once: the inputs are the truth
             sent = int(self.connected_ahead(nb)[rows].sum())
             self.v2v.add(sent, sent, np.zeros(sent, np.int64))
+            self._mode_steps += np.bincount(s["link_mode"][rows], minlength=len(LinkMode))
             return None
         receiver = s["vehicle_id"][rows]
         sender = self._sender_ids(nb)[rows]
@@ -164,6 +166,7 @@ class V2vMixin:
             nb.ahead_accel_mps2[rows],
         )
         s["link_mode"][rows], s["fresh_since"][rows] = p.mode, p.fresh_since
+        self._mode_steps += np.bincount(p.mode, minlength=len(LinkMode))[: len(LinkMode)]
         self.v2v.add(p.sent, p.delivered, p.used_age[p.used_age >= 0])
         self._book_link_changes(receiver, before, p.mode)
         return rows, p
@@ -207,4 +210,14 @@ class V2vMixin:
 
     def v2x_summary(self) -> dict[str, object]:
         """summary.json's `v2v` (the radio's books) and `degradations`."""
-        return {"v2v": self.v2v.summary(self.model.step_s), "degradations": self.degradations()}
+        books: dict[str, object] = {
+            "v2v": self.v2v.summary(self.model.step_s),
+            "degradations": self.degradations(),
+        }
+        if self._mode_steps.any():  # modelled here (embedded, lockstep): CAV-seconds by mode
+            dt = self.model.step_s
+            books["cav_time_in_mode_s"] = {
+                mode.name.lower(): round(float(self._mode_steps[mode]) * dt, 6)
+                for mode in LinkMode
+            }
+        return books
