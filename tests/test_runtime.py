@@ -287,9 +287,7 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
         key=lambda v: commands[f"/vehicle_{v}/command"],
     )
     recorded = [
-        raw
-        for _, _, msg, raw in messages(lockstep_run, f"/vehicle_{vid}/beacon")
-        if msg.seq > 0
+        raw for _, _, msg, raw in messages(lockstep_run, f"/vehicle_{vid}/beacon") if msg.seq > 0
     ]
     assert commands[f"/vehicle_{vid}/command"] >= 1 and len(recorded) > 100
     # Its inputs: sensing, commands, and the V2V of the vehicles it had ahead (it waits for
