@@ -156,6 +156,7 @@ def test_a_cav_process_stalled_for_2_s_gets_the_watchdog_and_hands_back(tmp_path
     assert np.all(np.diff(positions) >= 0.0)  # never backwards: no snap back
 
 
+@pytest.mark.slow  # a minute of real time; the lockstep kill is in the default run
 def test_a_killed_cav_process_gets_the_watchdog_then_the_driver(tmp_path: Path) -> None:
     """A CAV process that dies: the watchdog brakes its vehicle at once (no blind
     extrapolation), and after the takeover time the driver takes over; nobody collides."""

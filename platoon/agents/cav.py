@@ -56,6 +56,8 @@ class CavAgent:
     link_mode: LinkMode = LinkMode.COOPERATIVE
     fresh_since: int = -1  #: step from which the V2V data have been fresh (recovering)
     burst_bits: int = 0  #: the receiver's Gilbert-Elliott history (`Channel.advance_burst`)
+    link_sender: int = 0  #: the connected vehicle ahead it listens to, and since when
+    link_since: int = 0
     v2v: V2vCounts = field(default_factory=V2vCounts)
     #: beacons received, by sender and step (the freshness window of them)
     held: dict[int, dict[int, Beacon]] = field(default_factory=dict)
@@ -251,7 +253,10 @@ class CavAgent:
             np.array([spacing_m]),
             np.array([ahead_v]),
             np.array([ahead_a]),
+            np.array([self.link_sender], np.int64),
+            np.array([self.link_since], np.int64),
         )
+        self.link_sender, self.link_since = int(p.link_sender[0]), int(p.link_since[0])
         if self.link_mode < LinkMode.SAFE_STOP:
             self.link_mode = LinkMode(int(p.mode[0]))
         self.fresh_since = int(p.fresh_since[0])

@@ -92,6 +92,8 @@ class Perception:
     used_age: IntArray  #: age (steps) of the beacon used, -1 where the radar was used
     sent: int  #: beacons of this step transmitted to a receiver that needed them
     delivered: int  #: of those, received
+    link_sender: IntArray  #: the connected vehicle ahead it listens to (0: none)
+    link_since: IntArray  #: the step from which it has (-1: none)
 
 
 def perceive(
@@ -112,11 +114,16 @@ def perceive(
     radar_spacing_m: FloatArray,
     radar_speed_mps: FloatArray,
     ahead_accel_mps2: FloatArray,
+    link_sender: IntArray | None = None,
+    link_since: IntArray | None = None,
 ) -> Perception:
     """The newest beacon of the vehicle ahead that has arrived (fresh if within the window),
     else the radar's worst case; the COOPERATIVE <-> RADAR transitions (other modes are kept).
     `connected`: the vehicle ahead is a live CAV now (its beacons are expected); a CAV behind
-    anything else drives on its radar and keeps its mode.
+    anything else drives on its radar and keeps its mode. A link is judged only once it has had
+    a whole window to deliver (`link_sender` and `link_since`: the sender listened to and since
+    when; None: since ever), so a CAV that has just found a new vehicle ahead, and not yet
+    heard it, is acquiring, not degraded.
 
     Stale V2V data are conservative for the guard: the vehicle ahead never reverses, and from
     its state at step j it cannot stop before x_j + v_j^2 / (2 b), so using (x_j, v_j) as they
@@ -145,8 +152,15 @@ def perceive(
         seed, step_s, sender_id, receiver_id, np.full(n, step), c.distance_m[:, 0], bad_bits
     )
     # Transitions: degrade at once; recover after recover_steps of fresh data in a row.
+    window = degradation.window_steps(step_s)  # (a real-time CAV gives one candidate)
+    if link_sender is None or link_since is None:
+        since = np.where(connected, step - window, -1)  # judged at once
+    else:
+        kept = connected & (link_sender == sender_id) & (link_since >= 0)
+        since = np.where(kept, link_since, np.where(connected, step, -1))
+    judged = connected & (step - since >= window)
     mode, fresh_since = mode.copy(), fresh_since.copy()
-    degrade = (mode == _COOPERATIVE) & connected & ~fresh
+    degrade = (mode == _COOPERATIVE) & judged & ~fresh
     mode[degrade] = _RADAR
     radar_mode = mode == _RADAR
     fresh_since[radar_mode & ~(connected & fresh)] = -1
@@ -174,4 +188,6 @@ def perceive(
         chosen,
         int(sent.sum()),
         int(got.sum()),
+        np.where(connected, sender_id, 0),
+        since,
     )

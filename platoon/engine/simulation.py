@@ -98,6 +98,8 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         "link_mode",  #: a CAV's `LinkMode` (cooperative, radar-only, ...)
         "fresh_since",  #: step from which a degraded CAV's V2V data have been fresh, else -1
         "burst_bits",  #: a CAV's Gilbert-Elliott history: bit d = bad state d steps ago
+        "link_sender",  #: the connected vehicle ahead a CAV listens to (0: none)
+        "link_since",  #: the step from which it has
     )
     _BOOLS = ("missed_exit", "in_contact")
 

@@ -164,8 +164,11 @@ class V2vMixin:
             spacing,
             speed,
             nb.ahead_accel_mps2[rows],
+            s["link_sender"][rows],
+            s["link_since"][rows],
         )
         s["link_mode"][rows], s["fresh_since"][rows] = p.mode, p.fresh_since
+        s["link_sender"][rows], s["link_since"][rows] = p.link_sender, p.link_since
         self._mode_steps += np.bincount(p.mode, minlength=len(LinkMode))[: len(LinkMode)]
         self.v2v.add(p.sent, p.delivered, p.used_age[p.used_age >= 0])
         self._book_link_changes(receiver, before, p.mode)
