@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
 from platoon.comms.channel import Channel
 from platoon.engine import Simulation
@@ -151,8 +152,11 @@ def platoon_run(scenario: str, mode: str, loss: float, out: Path) -> dict[str, A
 
 def checks(seed_summary: dict[str, Any]) -> list[str]:
     """Lockstep and real-time spot checks beside the embedded figures (markdown lines)."""
-    lines = ["| run | collisions | min gap (m) | travel time (s) | fuel (l) | V2V delivered |"]
-    lines.append("|---|---|---|---|---|---|")
+    lines = [
+        "| run | collisions | min gap (m) | travel time (s) | fuel (l) | V2V delivered "
+        "| degradations |",
+        "|---|---|---|---|---|---|---|",
+    ]
 
     def row(name: str, s: dict[str, Any]) -> str:
         v2v = s["v2v"]
@@ -161,22 +165,34 @@ def checks(seed_summary: dict[str, Any]) -> list[str]:
         tt = "-" if all_["travel_time_s"] is None else f"{all_['travel_time_s']:.2f}"
         fuel = "-" if all_["fuel_l"] is None else f"{all_['fuel_l']:.4f}"
         return (
-            f"| {name} | {s['collisions']} | {s['min_gap_m']:.2f} | {tt} | {fuel} | {share:.1%} |"
+            f"| {name} | {s['collisions']} | {s['min_gap_m']:.2f} | {tt} | {fuel} "
+            f"| {share:.1%} | {sum(s['degradations'].values())} |"
         )
 
     with tempfile.TemporaryDirectory() as tmp:
         lines.append(row("default + HIL lags, loss 50 %, embedded (seed 1)", seed_summary))
+        document = yaml.safe_load(Path(SCENARIO).read_text())
+        document["vehicle"] = {"actuator_lag_s": LAG_S, "actuator_delay_s": DELAY_S}
+        lagged = Path(tmp) / "default_hil_lags.yaml"
+        lagged.write_text(yaml.safe_dump(document, sort_keys=False))
+        lockstep = platoon_run(str(lagged), "lockstep", 0.5, Path(tmp))
+        lines.append(row("the same, lockstep (one process per CAV)", lockstep))
         hil_embedded = platoon_run(HIL, "embedded", 0.5, Path(tmp))
         hil_realtime = platoon_run(HIL, "realtime", 0.5, Path(tmp))
         lines.append(row("hil.yaml, loss 50 %, embedded", hil_embedded))
         lines.append(row("hil.yaml, loss 50 %, real time (CAV processes)", hil_realtime))
+        same = all(lockstep[k] == seed_summary[k] for k in ("moe", "v2v", "degradations"))
         degr = hil_realtime["degradations"]
-        lines.append("")
-        lines.append(
+        lines += [
+            "",
+            "Lockstep against embedded: measures, V2V books and degradations "
+            + ("identical." if same else "**DIFFER**.")
+            + " `hil.yaml` is 45 s of a 3 km road: nobody leaves it, so it has no trips.",
+            "",
             f"Real time: degradations {json.dumps(degr)}, real-time factor "
             f"{hil_realtime['real_time_factor']:.3f}; the beacon age at use (the CAVs' own "
-            f"radios) {json.dumps(hil_realtime['v2v']['age_at_use_s'])}."
-        )
+            f"radios) {json.dumps(hil_realtime['v2v']['age_at_use_s'])}.",
+        ]
     return lines
 
 
