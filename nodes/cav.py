@@ -41,6 +41,7 @@ from nodes.common import (
 )
 from platoon.agents.cav import CavAgent
 from platoon.agents.radio import RealtimeRadio
+from platoon.agents.screening import BeaconScreen, Refusal
 from platoon.behaviour.stability import stabilised
 from platoon.comms.channel import V2V_BOOKS_PREFIX, V2vCounts
 from platoon.engine import Overrides, V2x
@@ -99,6 +100,8 @@ class CavNode(Node):
         self.radio = RealtimeRadio(vehicle_id, self.agent.v2x.channel, seed, model.step_s)
         self.stale_after_s = float(get("stale_after_s").value)
         self._ahead_subs: dict[int, Any] = {}  # beacon subscriptions, by sender (a few recent)
+        self.screen = BeaconScreen()
+        self._sensing_step: int | None = None  # the newest sensing's step
         self.done = False
         self._pending: dict[int, Sensing] = {}  # lockstep: sensing by step, not yet answered
         self._answered: tuple[int, V2VBeacon] | None = None  # (step, beacon) last sent
@@ -222,8 +225,9 @@ class CavNode(Node):
         try:
             sensing = SENSING.from_msg(msg)
         except InvalidMessageError as exc:
-            self.get_logger().warning(f"ignored bad sensing: {exc}")
+            self.get_logger().warning(f"ignored bad sensing: {exc}", throttle_duration_sec=5.0)
             return
+        self._sensing_step = max(self._sensing_step or 0, sensing.step)
         if not sensing.on_road:
             if not self.done:
                 self._report_radio()
@@ -240,6 +244,7 @@ class CavNode(Node):
         books = V2vCounts()
         books.merge(self.agent.v2v)
         books.merge(self.radio.counts)
+        books.rejected = dict(self.screen.refused)
         print(V2V_BOOKS_PREFIX + json.dumps(books.to_json(self.agent.vehicle_id)), flush=True)
 
     def _listen_to(self, sender: int) -> None:
@@ -253,14 +258,20 @@ class CavNode(Node):
             self.radio.forget(set(self._ahead_subs))
         lockstep = self.mode is Mode.LOCKSTEP
         self._ahead_subs[sender] = self.create_subscription(  # best effort takes either QoS
-            V2VBeacon, BEACONS.topic_for(sender), self._on_beacon, BEACONS.profile(lockstep)
+            V2VBeacon,
+            BEACONS.topic_for(sender),
+            lambda msg, sender=sender: self._on_beacon(sender, msg),
+            BEACONS.profile(lockstep),
         )
 
-    def _on_beacon(self, msg: V2VBeacon) -> None:
+    def _on_beacon(self, sender: int, msg: V2VBeacon) -> None:
         try:
             beacon = BEACONS.from_msg(msg)
         except InvalidMessageError as exc:
+            self.screen.refuse(Refusal.MALFORMED)
             self.get_logger().warning(f"ignored a bad beacon: {exc}", throttle_duration_sec=5.0)
+            return
+        if not self.screen.admits(beacon, sender, self._sensing_step):
             return
         if self.mode is Mode.LOCKSTEP:
             self.agent.receive(beacon)

@@ -42,6 +42,7 @@ from nodes.common import (
     run_nodes,
     spin_until,
 )
+from platoon.agents.screening import BeaconScreen, Refusal
 from platoon.agents.watchdog import Verdict, Watchdog
 from platoon.agents.world import (
     finish,
@@ -133,13 +134,17 @@ class WorldNode(Node):
         self.watchdog = Watchdog(deadline_s, self.timeout_s)
         self._fallback_detail: dict[int, str] = {}
         self._changes_told = 0  # link-mode changes of the engine published as events so far
+        self.screen = BeaconScreen()  # beacons refused, by reason (summary: v2v.rejected)
 
     # ---- inputs -------------------------------------------------------------------------------
-    def _on_beacon(self, msg: V2VBeacon, info: Any) -> None:
+    def _on_beacon(self, vid: int, msg: V2VBeacon, info: Any) -> None:
         try:
             beacon = BEACONS.from_msg(msg)
         except InvalidMessageError as exc:
-            self.get_logger().warning(f"ignored a bad beacon: {exc}")
+            self.screen.refuse(Refusal.MALFORMED)
+            self.get_logger().warning(f"ignored a bad beacon: {exc}", throttle_duration_sec=5.0)
+            return
+        if not self.screen.admits(beacon, vid, self.sim.step_index):
             return
         if beacon.seq == 0:
             self._hello.add(beacon.vehicle_id)
@@ -177,7 +182,7 @@ class WorldNode(Node):
             self.create_subscription(  # best effort in real time: takes either QoS
                 V2VBeacon,
                 BEACONS.topic_for(vid),
-                self._on_beacon,
+                lambda msg, info, vid=vid: self._on_beacon(vid, msg, info),
                 BEACONS.profile(self.mode is Mode.LOCKSTEP),
             )
             self.create_subscription(
@@ -439,14 +444,17 @@ class WorldNode(Node):
 
     # ---- results ------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
-        """The run's measures and bookkeeping (summary.json)."""
-        return {
+        """The run's measures and bookkeeping (summary.json); `v2v.rejected` has the world's
+        refusals (the launcher adds the CAVs')."""
+        summary = {
             **run_summary(self.sim, self.finished_wall_s - self.started_wall_s),
             "mode": str(self.mode),
             "cav_nodes_expected": len(self.expected_cavs),
             "takeovers": sorted(self.taken_over),
             "v2v_latency_ms": percentiles_ms(self._latency_ns),
         }
+        summary["v2v"]["rejected"] = dict(sorted(self.screen.refused.items()))
+        return summary
 
 
 def build_parser() -> ArgumentParser:

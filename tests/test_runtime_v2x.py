@@ -11,6 +11,7 @@ import time
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -168,3 +169,66 @@ def test_a_killed_cav_process_gets_the_watchdog_then_the_driver(tmp_path: Path) 
     assert (EventKind.FALLBACK, target) in events
     assert summary["takeovers"] == [target]
     assert events.index((EventKind.FALLBACK, target)) < events.index((EventKind.TAKEOVER, target))
+
+
+def test_beacons_on_the_wrong_topic_from_the_future_or_malformed_are_refused_and_counted(
+    tmp_path: Path,
+) -> None:
+    """A rogue node on the run's domain publishes, on a CAV's beacon topic, beacons claiming
+    another vehicle, one for step 2^64 - 1 (which used to make the world ignore the real ones),
+    and NaN positions: each is refused and counted (`v2v.rejected`), the run is the honest one."""
+    import rclpy
+    from platoon_msgs.msg import V2VBeacon  # type: ignore[attr-defined]
+    from rclpy.node import Node
+
+    from platoon.types import Beacon, Role
+    from platoon_msgs_py.channels import BEACONS
+
+    short = "scenarios/short.yaml"
+    first, second = planned_cav_ids(load(short))[:2]
+    env = ros_env()
+    run = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "run", short, "--out", str(tmp_path), "--no-render"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        node = Node("rogue", context=context)
+        pub = node.create_publisher(V2VBeacon, BEACONS.topic_for(first), BEACONS.profile())
+
+        def forged(vehicle_id: int, step: int, x: float) -> Any:
+            beacon = Beacon(vehicle_id, 0, 100.0, 20.0, 0.0, 4.88, 0, 0, Role.NONE, 5, 1.0, step)
+            msg = BEACONS.to_msg(beacon)
+            msg.position_m = x  # a NaN past the converter, as a rogue would send it
+            return msg
+
+        deadline = time.monotonic() + 25
+        while time.monotonic() < deadline and run.poll() is None:
+            pub.publish(forged(second, 3, 100.0))  # another vehicle on this topic
+            pub.publish(forged(first, 2**64 - 1, 100.0))  # from the future
+            pub.publish(forged(first, 3, float("nan")))  # malformed
+            time.sleep(0.05)
+        out, err = run.communicate(timeout=300)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+        rclpy.shutdown(context=context)
+    assert run.returncode == 0, out + err
+    run_dir = run_dir_of(out)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["collisions"] == 0 and summary["takeovers"] == []
+    rejected = summary["v2v"]["rejected"]
+    assert rejected.get("wrong_topic", 0) > 10, rejected
+    assert rejected.get("future_step", 0) > 10, rejected
+    assert rejected.get("malformed", 0) > 10, rejected
+    honest = Simulation(replace(load(short), record_trajectories=True)).run().trajectories
+    config = load(short)
+    for _, _, msg, _ in messages(run_dir, "/world/state"):
+        rows = honest[np.isclose(honest["time_s"], msg.step * config.model.step_s, atol=1e-9)]
+        assert np.array_equal(np.asarray(msg.position_m), rows["position_m"]), msg.step

@@ -228,8 +228,13 @@ def _distributed(
         launch.stop()
     summary: dict[str, Any] = json.loads(summary_path.read_text())
     summary_path.unlink()
+    cavs = _cav_books(launch.children)
+    refused: dict[str, int] = dict(summary["v2v"].get("rejected", {}))  # the world's
     if request.mode == "realtime":  # each CAV's radio and clock decided: their own books
-        summary["v2v"] = _cav_books(launch.children, config.model.step_s)
+        summary["v2v"] = cavs.summary(config.model.step_s)
+    for why, count in cavs.rejected.items():
+        refused[why] = refused.get(why, 0) + count
+    summary["v2v"]["rejected"] = dict(sorted(refused.items()))
     summary["ros_domain_id"] = claim.domain_id
     summary["processes"] = {
         c.name: {"exit": c.poll(), "peak_rss_mb": round(c.peak_rss_mb, 1)} for c in launch.children
@@ -237,7 +242,7 @@ def _distributed(
     return summary
 
 
-def _cav_books(children: list[Any], step_s: float) -> dict[str, object]:
+def _cav_books(children: list[Any]) -> V2vCounts:
     """The CAV nodes' V2V books (the lines they print as their vehicles leave), added up."""
     total = V2vCounts()
     for child in children:
@@ -250,7 +255,7 @@ def _cav_books(children: list[Any], step_s: float) -> dict[str, object]:
                     total.merge(V2vCounts.from_json(json.loads(line[len(V2V_BOOKS_PREFIX) :])))
                 except (ValueError, KeyError, TypeError):
                     continue  # not ours to trust blindly: a malformed line adds nothing
-    return total.summary(step_s)
+    return total
 
 
 def report(final: Path, summary: dict[str, Any]) -> str:

@@ -151,6 +151,8 @@ class V2vCounts:
     dropped: int = 0  #: of those, lost or out of range
     #: ages (steps) of the beacons control used: age -> count
     age_steps: dict[int, int] = field(default_factory=dict)
+    #: beacons a receiver refused, by reason (`platoon.agents.screening`)
+    rejected: dict[str, int] = field(default_factory=dict)
 
     def add(self, sent: int, delivered: int, ages: IntArray) -> None:
         """Book one step's beacons and the ages of those used."""
@@ -167,6 +169,8 @@ class V2vCounts:
         self.dropped += other.dropped
         for age, count in other.age_steps.items():
             self.age_steps[age] = self.age_steps.get(age, 0) + count
+        for why, count in other.rejected.items():
+            self.rejected[why] = self.rejected.get(why, 0) + count
 
     def to_json(self, vehicle_id: int) -> dict[str, object]:
         """One receiver's books as a CAV node prints them (`V2V_BOOKS_PREFIX`)."""
@@ -176,6 +180,7 @@ class V2vCounts:
             "delivered": self.delivered,
             "dropped": self.dropped,
             "age_steps": {str(k): v for k, v in sorted(self.age_steps.items())},
+            "rejected": dict(sorted(self.rejected.items())),
         }
 
     @classmethod
@@ -185,8 +190,11 @@ class V2vCounts:
         if not isinstance(ages, dict):
             raise TypeError("age_steps must be a mapping")
         counts = {int(k): int(v) for k, v in ages.items()}
+        refused = data.get("rejected", {})
+        if not isinstance(refused, dict):
+            raise TypeError("rejected must be a mapping")
         sent, delivered, dropped = (int(str(data[k])) for k in ("sent", "delivered", "dropped"))
-        return cls(sent, delivered, dropped, counts)
+        return cls(sent, delivered, dropped, counts, {str(k): int(v) for k, v in refused.items()})
 
     def summary(self, step_s: float) -> dict[str, object]:
         """summary.json's `v2v`: counts and the beacon age at use (median, p99), s."""
@@ -208,4 +216,5 @@ class V2vCounts:
             "delivered": self.delivered,
             "dropped": self.dropped,
             "age_at_use_s": age,
+            "rejected": dict(sorted(self.rejected.items())),
         }

@@ -1,0 +1,49 @@
+"""Beacons screened at every receiver before they count: on whose topic they came, for which step.
+
+A beacon must come on its sender's own topic (`/vehicle_<id>/beacon`) and may describe at most
+the next step or two: a node that is not the vehicle cannot speak for it on another topic, and a
+beacon "from the future" (step 2^64 - 1) cannot make a receiver ignore the vehicle's real ones.
+Malformed messages (NaN, out-of-range fields) are refused by the channel table's converter.
+Every refusal is counted by reason, for summary.json (`v2v.rejected`); this is not
+authentication (signed beacons are the next step, `platoon.security`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from platoon.types import Beacon
+
+#: How far past the receiver's current step a beacon may be (a CAV answers step k with k + 1).
+MAX_STEPS_AHEAD = 2
+
+
+class Refusal(StrEnum):
+    """Why a receiver refused a beacon (the keys of `v2v.rejected`)."""
+
+    MALFORMED = "malformed"  #: the converter refused it (NaN, out of range, truncated)
+    WRONG_TOPIC = "wrong_topic"  #: it claims another vehicle than the topic's
+    FUTURE_STEP = "future_step"  #: it describes a step more than MAX_STEPS_AHEAD ahead
+
+
+@dataclass
+class BeaconScreen:
+    """One receiver's screen and its counts."""
+
+    refused: dict[str, int] = field(default_factory=dict)
+
+    def refuse(self, why: Refusal) -> None:
+        """Count one refusal."""
+        self.refused[why.value] = self.refused.get(why.value, 0) + 1
+
+    def admits(self, beacon: Beacon, topic_vehicle_id: int, current_step: int | None) -> bool:
+        """`beacon` came on `topic_vehicle_id`'s topic; the receiver is at `current_step`
+        (None: not yet stepping). Counted if refused."""
+        if beacon.vehicle_id != topic_vehicle_id:
+            self.refuse(Refusal.WRONG_TOPIC)
+            return False
+        if current_step is not None and beacon.step > current_step + MAX_STEPS_AHEAD:
+            self.refuse(Refusal.FUTURE_STEP)
+            return False
+        return True
