@@ -184,6 +184,7 @@ def test_killed_cav_is_taken_over_and_the_run_finishes(tmp_path: Path) -> None:
     assert (EventKind.TAKEOVER, target) in events
 
 
+@pytest.mark.slow  # test_runtime_v2x runs hil.yaml in real time with delay and loss by default
 def test_hardware_in_the_loop_real_time_with_delayed_v2v_is_safe(tmp_path: Path) -> None:
     """CAV nodes in their own processes on wall-clock timers, every V2V beacon they receive
     delayed by 100 ms, a platoon formed, and the front vehicle brakes to a stop at its limit."""

@@ -78,12 +78,15 @@ def test_two_lossy_lockstep_runs_record_the_same_content(
 
 
 def test_real_time_with_half_the_beacons_lost_degrades_safely(tmp_path: Path) -> None:
-    """Real-time CAV processes whose radios drop half the beacons: radar-only control where
-    V2V goes stale, recorded, and no collision when the front vehicle brakes to a stop."""
-    args = ["run", HIL, "--mode", "realtime", "--v2v-loss", "0.5", "--out", str(tmp_path)]
-    run_dir = run_dir_of(platoon([*args, "--no-render"]).stdout)
+    """Real-time CAV processes whose radios drop half the beacons and delay the rest by 0.1 s:
+    radar-only control where V2V goes stale, recorded, and no collision when the front vehicle
+    brakes to a stop, at the wall clock's pace."""
+    args = ["run", HIL, "--mode", "realtime", "--v2v-loss", "0.5", "--v2v-delay-s", "0.1"]
+    run_dir = run_dir_of(platoon([*args, "--out", str(tmp_path), "--no-render"]).stdout)
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["collisions"] == 0 and summary["min_gap_m"] > 0.0
+    assert summary["takeovers"] == []
+    assert summary["real_time_factor"] == pytest.approx(1.0, abs=0.05)
     books = summary["v2v"]  # the CAV nodes' own radios
     assert books["sent"] == books["delivered"] + books["dropped"] > 500
     assert 0.4 < books["dropped"] / books["sent"] < 0.6
