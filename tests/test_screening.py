@@ -36,3 +36,19 @@ def test_refusals_add_up_across_receivers() -> None:
     books.merge(other)
     assert books.summary(0.1)["rejected"] == {"malformed": 3}
     assert V2vCounts.from_json(books.to_json(7)).rejected == {"malformed": 3}
+
+
+def test_a_cav_caps_a_commanded_catch_up_speed_itself() -> None:
+    """A JOIN asking for 60 m/s (a phantom platoon's bait) is capped at the vehicle's own
+    catch-up speed, c v_f (paper p. 9: +7 %)."""
+    from platoon.agents.cav import CavAgent
+    from platoon.model.params import Model
+    from platoon.types import Command, CommandKind
+
+    model = Model()
+    agent = CavAgent.create(3, model)
+    agent.apply(Command(3, CommandKind.JOIN, 9, 2, 0, 60.0, 6.5, 1, 0.0))
+    own = model.platooning.catchup_speed_factor * model.road.free_speed_mps
+    assert agent.catchup_speed_mps == own < 60.0
+    agent.apply(Command(3, CommandKind.JOIN, 9, 2, 0, 25.0, 6.5, 2, 0.0))
+    assert agent.catchup_speed_mps == 25.0  # a slower one is obeyed

@@ -104,7 +104,9 @@ class CavAgent:
             self.role, self.platoon_id = Role.LEADER, command.platoon_id
         elif command.kind is CommandKind.JOIN:
             self.role, self.platoon_id = Role.JOINING, command.platoon_id
-            self.catchup_speed_mps = command.catchup_speed_mps
+            # the vehicle's own limit, whatever the command says (authority stays on board)
+            own = self.model.platooning.catchup_speed_factor * self.model.road.free_speed_mps
+            self.catchup_speed_mps = min(command.catchup_speed_mps, own)
         elif command.kind is CommandKind.FOLLOW:
             self.role, self.platoon_id = Role.FOLLOWER, command.platoon_id
         elif command.kind is CommandKind.LEAVE:
