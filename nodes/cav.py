@@ -326,7 +326,6 @@ class CavNode(Node):
         if sensing.valid and sensing.ahead_id > 0:
             self._listen_to(sensing.ahead_id)
         self.radio.tick(self.agent.seq)
-        self.agent.burst_bits = self.radio.burst_bits
         self.agent.stop_safely(now - received > self.stale_after_s)
         spacing = sensing.own_position_m + sensing.spacing_m - self.agent.position_m
         newest = self.radio.newest(sensing.ahead_id, now)

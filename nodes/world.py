@@ -132,7 +132,6 @@ class WorldNode(Node):
         self._latency_ns: list[int] = []  # V2V beacon latency, CAV -> world (DDS timestamps)
         deadline_s = float(self.get_parameter("deadline_steps").value) * config.model.step_s
         self.watchdog = Watchdog(deadline_s, self.timeout_s)
-        self._fallback_detail: dict[int, str] = {}
         self._changes_told = 0  # link-mode changes of the engine published as events so far
         self.screen = BeaconScreen()  # beacons refused, by reason (summary: v2v.rejected)
 
@@ -365,8 +364,6 @@ class WorldNode(Node):
         finish(self.sim, view, reported)
         told, self._changes_told = self._changes_told, len(self.sim.link_changes)
         for kind, vid, detail in step_events(self.sim, snap, collisions, told):
-            if kind is EventKind.FALLBACK:
-                detail = self._fallback_detail.pop(vid, detail)
             self._event(kind, vid, detail)
             if kind is EventKind.EXIT and vid in self._sensing_pubs:
                 self._say_goodbye(vid)
@@ -431,8 +428,7 @@ class WorldNode(Node):
             if verdict is Verdict.TAKEOVER:
                 self.take_over(vid, decision.detail)
             elif verdict is Verdict.FALLBACK:
-                self._fallback_detail[vid] = decision.detail
-                self.sim.set_link_mode(vid, LinkMode.FALLBACK)
+                self.sim.set_link_mode(vid, LinkMode.FALLBACK, decision.detail)
             elif decision.state is not None:  # REPORT, HANDBACK
                 reported[vid] = decision.state
         return reported

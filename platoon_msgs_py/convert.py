@@ -22,7 +22,7 @@ import functools
 import math
 import operator
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +38,6 @@ __all__ = [
     "InvalidMessageError",
     "header",
     "ns_to_seconds",
-    "peek_beacon_vehicle_id",
     "seconds_to_ns",
     "split_ns",
     "stamp_ns",
@@ -154,22 +153,3 @@ def time_from_msg(time: Any) -> float:
 def header(stamp_s: float, frame_id: str = ROAD_FRAME) -> Header:
     """A ``std_msgs/Header`` with the sim time ``stamp_s`` and frame ``road``."""
     return ros().Header(stamp=time_to_msg(stamp_s), frame_id=frame_id)
-
-
-# --- cheap peeks into CDR ------------------------------------------------------------------
-
-
-def peek_beacon_vehicle_id(raw: bytes) -> int:
-    """The sender id of a serialized ``V2VBeacon`` without deserializing it (a cheap filter).
-
-    CDR layout: 4-byte encapsulation header, then Header (int32 sec, uint32 nanosec, string
-    frame_id as uint32 length + bytes), then uint32 vehicle_id at the next 4-byte boundary.
-    """
-    if len(raw) < 20:
-        raise InvalidMessageError(f"V2VBeacon: {len(raw)} bytes is too short")
-    order: Literal["little", "big"] = "little" if raw[1] & 1 else "big"
-    n = int.from_bytes(raw[12:16], order)
-    offset = 16 + ((n + 3) & ~3)  # the string's bytes start at 16; align to 4 within the body
-    if offset + 4 > len(raw):
-        raise InvalidMessageError("V2VBeacon: truncated before vehicle_id")
-    return int.from_bytes(raw[offset : offset + 4], order)

@@ -118,7 +118,9 @@ def step_events(
         contacts = f"{sim.collisions - collisions_before} new contact(s)"
         events.append((EventKind.COLLISION, 0, contacts))
     for change in sim.link_changes[changes_before:]:
-        detail = f"link {change.before.name.lower()} -> {change.after.name.lower()}"
+        detail = (
+            change.detail or f"link {change.before.name.lower()} -> {change.after.name.lower()}"
+        )
         if change.before is LinkMode.FALLBACK:
             events.append((EventKind.HANDBACK, change.vehicle_id, "continues the fallback state"))
         else:

@@ -34,6 +34,7 @@ class LinkChange:
     vehicle_id: int
     before: LinkMode
     after: LinkMode
+    detail: str = ""  #: why, where the engine was told (the watchdog's reason)
 
 
 @dataclass(frozen=True)
@@ -169,27 +170,26 @@ class V2vMixin:
         )
         s["link_mode"][rows], s["fresh_since"][rows] = p.mode, p.fresh_since
         s["link_sender"][rows], s["link_since"][rows] = p.link_sender, p.link_since
-        self._mode_steps += np.bincount(p.mode, minlength=len(LinkMode))[: len(LinkMode)]
+        self._mode_steps += np.bincount(p.mode, minlength=len(LinkMode))
         self.v2v.add(p.sent, p.delivered, p.used_age[p.used_age >= 0])
         self._book_link_changes(receiver, before, p.mode)
         return rows, p
 
-    def _book_link_changes(self, ids: IntArray, before: IntArray, after: IntArray) -> None:
+    def _book_link_changes(
+        self, ids: IntArray, before: IntArray, after: IntArray, detail: str = ""
+    ) -> None:
         for k in np.flatnonzero(before != after).tolist():
-            self.link_changes.append(
-                LinkChange(
-                    self.step_index, int(ids[k]), LinkMode(int(before[k])), LinkMode(int(after[k]))
-                )
-            )
+            old, new = LinkMode(int(before[k])), LinkMode(int(after[k]))
+            self.link_changes.append(LinkChange(self.step_index, int(ids[k]), old, new, detail))
 
-    def set_link_mode(self, vehicle_id: int, mode: LinkMode) -> None:
-        """Impose a CAV's link mode (the world's watchdog: FALLBACK, and back), booked."""
+    def set_link_mode(self, vehicle_id: int, mode: LinkMode, detail: str) -> None:
+        """Impose a CAV's link mode (the world's watchdog: FALLBACK), booked with why."""
         s = self._v
         hit = np.flatnonzero(s["vehicle_id"] == vehicle_id)
         if hit.size and s["link_mode"][hit[0]] != mode:
             before = s["link_mode"][hit].copy()
             s["link_mode"][hit] = int(mode)
-            self._book_link_changes(s["vehicle_id"][hit], before, s["link_mode"][hit])
+            self._book_link_changes(s["vehicle_id"][hit], before, s["link_mode"][hit], detail)
 
     def radar_group(self, group: int) -> int:
         """The planner group of a vehicle type under radar-only control: its time gap raised to
