@@ -3,6 +3,9 @@ CAV nodes (one process each, and several per process), peak memory per CAV proce
 beacon latency (CAV -> world, DDS source to receive timestamps) in real-time mode.
 
 Run: ./dev exec python bench/runtime.py [--sizes 10 50 100] [--per-process 10]
+     [--security-size 50] [--security-repeats 2]
+It also prints the cost of signed V2V: the RTF of the `--security-size` lockstep run signed (the
+default) and `--insecure`, interleaved, with the ratio of each pair.
 Every run is a real `platoon run` (processes over DDS on loopback, recorder included); the
 scenario is all CAVs arriving one a second, so the fleet is on the road together.
 """
@@ -58,11 +61,33 @@ def cav_memory(summary: dict) -> float:
     return median(peaks) if peaks else float("nan")
 
 
+def signatures(n: int, per: int, repeats: int, out: Path) -> None:
+    """The RTF of one lockstep run signed and `--insecure`, interleaved (a noisy machine
+    skews a pair less than two series)."""
+    path = scenario(n, out / f"sec{n}.yaml")
+    base = [str(path), "--mode", "lockstep", "--cavs-per-process", str(per)]
+    for k in range(repeats):
+        rtf = {}
+        for label, extra in (("signed", []), ("insecure", ["--insecure"])):
+            s = run([*base, *extra], out)
+            assert s["collisions"] == 0 and not s["takeovers"] and not s["v2v"]["rejected"], s
+            rtf[label] = s["real_time_factor"]
+        print(
+            f"signatures, {n} CAV nodes {per} per process, pair {k + 1}: RTF signed "
+            f"{rtf['signed']:.2f}, insecure {rtf['insecure']:.2f}, "
+            f"ratio {rtf['signed'] / rtf['insecure']:.3f}",
+            flush=True,
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 100])
     parser.add_argument("--per-process", type=int, default=10)
     parser.add_argument("--realtime-size", type=int, default=10)
+    parser.add_argument("--security-size", type=int, default=50,
+                        help="CAVs of the signed-vs-insecure comparison (0: skip it)")
+    parser.add_argument("--security-repeats", type=int, default=2)
     parser.add_argument("--grouped-only", action="store_true",
                         help="skip the one-process-per-CAV runs")
     args = parser.parse_args()
@@ -84,6 +109,8 @@ def main() -> None:
                     f"{cav_memory(s):>15.0f}",
                     flush=True,
                 )
+        if args.security_size:
+            signatures(args.security_size, args.per_process, args.security_repeats, out)
         n = args.realtime_size
         path = scenario(n, out / f"rt{n}.yaml")
         s = run([str(path), "--mode", "realtime"], out)

@@ -9,7 +9,9 @@ every command the world announced and the beacon of a connected vehicle ahead fo
 arrived (the channel then decides, as in the embedded engine, whether it was received). Real
 time: one step per wall-clock tick on the freshest data the radio let through; radar-only
 control when V2V goes stale, a safe stop if the sensing does. Until its vehicle enters the road
-it sends hellos (beacons with seq 0).
+it sends hellos (beacons with seq 0). With the run's keys (`--keys`) it signs its beacons and
+parameters, and takes only the world's signed sensing, the coordinator's signed commands and the
+vehicle ahead's signed beacons (`platoon_msgs_py.trust`).
 
 Run one by hand (the world waits for it): platoon cav --scenario S.yaml --id 7
 """
@@ -33,6 +35,7 @@ from rclpy.parameter import Parameter
 
 from nodes.common import (
     Mode,
+    Signatures,
     describe,
     ensure_loopback,
     load_config,
@@ -48,10 +51,12 @@ from platoon.engine import Overrides, V2x
 from platoon.errors import UsageError
 from platoon.model.params import Model
 from platoon.scenario.schema import SPEC_CONTROLLER, SPEC_VEHICLE, Num, num
+from platoon.security import COORDINATOR, WORLD, MessageKind, vehicle_principal
 from platoon.types import Command, Sensing, VehicleClass, VehicleParams
 from platoon_msgs_py import topics
 from platoon_msgs_py.channels import BEACONS, COMMAND, SENSING, VEHICLE_PARAMS
 from platoon_msgs_py.convert import InvalidMessageError
+from platoon_msgs_py.trust import Trust
 from tools.cli import VEHICLE_ID_MAX, ArgumentParser, usage_errors, vehicle_id
 
 HELLO_PERIOD_S = 0.2
@@ -79,6 +84,7 @@ class CavNode(Node):
         mode: Mode,
         v2x: V2x | None = None,
         seed: int = 1,
+        trust: Trust | None = None,
         **kwargs: object,
     ) -> None:
         super().__init__(
@@ -96,6 +102,7 @@ class CavNode(Node):
         if why is not None:
             self.get_logger().warning(f"vehicle {vehicle_id}: {why}")
         self.mode = mode
+        self.signatures = Signatures(self, trust, mode is Mode.LOCKSTEP, model.step_s)
         self.agent = CavAgent.create(vehicle_id, model, v2x, seed)
         self.radio = RealtimeRadio(vehicle_id, self.agent.v2x.channel, seed, model.step_s)
         self.stale_after_s = float(get("stale_after_s").value)
@@ -122,18 +129,16 @@ class CavNode(Node):
         self._params_pub = self.create_publisher(
             VehicleParamsMsg, VEHICLE_PARAMS.relative, VEHICLE_PARAMS.profile(lockstep)
         )
-        self._params_pub.publish(
-            VEHICLE_PARAMS.to_msg(
-                VehicleParams(
-                    vehicle_id,
-                    model.vehicle.mass_kg,
-                    model.vehicle.power_kw,
-                    model.controller.time_gap_s,
-                    model.controller.gain_per_s,
-                    0.0,
-                )
-            )
+        params = VehicleParams(
+            vehicle_id,
+            model.vehicle.mass_kg,
+            model.vehicle.power_kw,
+            model.controller.time_gap_s,
+            model.controller.gain_per_s,
+            0.0,
         )
+        msg = VEHICLE_PARAMS.to_msg(params)
+        self._params_pub.publish(self.signatures.sign(msg, MessageKind.VEHICLE_PARAMS, 0.0))
         # The hello: lockstep beacons are reliable and transient local, so one hello reaches
         # the world whenever it matches (repeating it would only fill every reader's history).
         # Real-time beacons are best effort: repeat it on the wall clock until the vehicle
@@ -202,16 +207,21 @@ class CavNode(Node):
 
     # ---- inputs -------------------------------------------------------------------------------
     def _on_command(self, msg: PlatoonCommand) -> None:
+        if self.signatures.refused(msg, MessageKind.COMMAND, COORDINATOR, COMMAND.relative):
+            return
         try:
             command = COMMAND.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored a bad command: {exc}")
             return
+        if (
+            command.vehicle_id != self.agent.vehicle_id
+            or command.seq <= self.agent.commands_applied
+        ):
+            return
         self._pending_commands[command.seq] = command
         if self.mode is Mode.LOCKSTEP:
             self._try_step()  # commands take effect at the step the world says they belong to
-        else:
-            self._apply_commands(up_to=command.seq)
 
     def _apply_commands(self, up_to: int) -> None:
         """Apply the pending commands numbered up to `up_to`, in order."""
@@ -222,11 +232,16 @@ class CavNode(Node):
             self.agent.apply(nxt)
 
     def _on_sensing(self, msg: SensingMsg) -> None:
+        if self.signatures.refused(msg, MessageKind.SENSING, WORLD, SENSING.relative):
+            return
         try:
             sensing = SENSING.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored bad sensing: {exc}", throttle_duration_sec=5.0)
             return
+        if sensing.vehicle_id != self.agent.vehicle_id:
+            return
+        self.signatures.clock_s = max(self.signatures.clock_s, sensing.stamp_s)
         self._sensing_step = max(self._sensing_step or 0, sensing.step)
         if not sensing.on_road:
             if not self.done:
@@ -245,6 +260,8 @@ class CavNode(Node):
         books.merge(self.agent.v2v)
         books.merge(self.radio.counts)
         books.rejected = dict(self.screen.refused)
+        for why, n in self.signatures.counts().items():
+            books.rejected[why] = books.rejected.get(why, 0) + n
         print(V2V_BOOKS_PREFIX + json.dumps(books.to_json(self.agent.vehicle_id)), flush=True)
 
     def _listen_to(self, sender: int) -> None:
@@ -273,6 +290,13 @@ class CavNode(Node):
             return
         if not self.screen.admits(beacon, sender, self._sensing_step):
             return
+        newest = self._sensing_step or 0
+        if self.mode is Mode.LOCKSTEP and beacon.step + self.agent.window_steps <= newest:
+            return  # older than any step it could still serve (history of a new subscription)
+        if self.signatures.refused(
+            msg, MessageKind.BEACON, vehicle_principal(sender), BEACONS.topic_for(sender)
+        ):
+            return
         if self.mode is Mode.LOCKSTEP:
             self.agent.receive(beacon)
             self._try_step()
@@ -285,7 +309,12 @@ class CavNode(Node):
             if self._hello_timer is not None:
                 self._hello_timer.cancel()
             return
-        self._beacon_pub.publish(BEACONS.to_msg(self.agent.beacon(0, 0.0)))
+        self._publish_beacon(self.agent.beacon(0, 0.0))
+
+    def _publish_beacon(self, beacon: Any) -> V2VBeacon:
+        msg = self.signatures.sign(BEACONS.to_msg(beacon), MessageKind.BEACON, beacon.stamp_s)
+        self._beacon_pub.publish(msg)
+        return msg
 
     def _try_step(self) -> None:
         """Answer the pending sensing in step order, each once its commands have arrived."""
@@ -303,9 +332,7 @@ class CavNode(Node):
             if not self.agent.ready_for(sensing):
                 return
             del self._pending[step]
-            msg = BEACONS.to_msg(self.agent.step(sensing))
-            self._answered = (step, msg)
-            self._beacon_pub.publish(msg)
+            self._answered = (step, self._publish_beacon(self.agent.step(sensing)))
 
     # ---- real time ----------------------------------------------------------------------------
     def _tick(self) -> None:
@@ -319,18 +346,19 @@ class CavNode(Node):
         now = time.monotonic()
         received, sensing = latest
         now_s = self.get_clock().now().nanoseconds * 1e-9
+        self._apply_commands(up_to=sensing.command_seq)  # those the world announced, in order
         if sensing.fallback:
-            self._beacon_pub.publish(BEACONS.to_msg(self.agent.adopt(sensing, now_s)))
+            self._publish_beacon(self.agent.adopt(sensing, now_s))
             return
         self.agent.spawn(sensing)
-        if sensing.valid and sensing.ahead_id > 0:
+        if sensing.valid and sensing.ahead_connected:  # a beacon of anything else is refused
             self._listen_to(sensing.ahead_id)
         self.radio.tick(self.agent.seq)
         self.agent.stop_safely(now - received > self.stale_after_s)
         spacing = sensing.own_position_m + sensing.spacing_m - self.agent.position_m
-        newest = self.radio.newest(sensing.ahead_id, now)
+        newest = self.radio.newest(sensing.ahead_id, now) if sensing.ahead_connected else None
         beacon = self.agent.step(sensing, spacing_m=spacing, now_s=now_s, v2v=newest)
-        self._beacon_pub.publish(BEACONS.to_msg(beacon))
+        self._publish_beacon(beacon)
 
 
 def build_parser() -> ArgumentParser:
@@ -351,6 +379,9 @@ def build_parser() -> ArgumentParser:
         action="store_true",
         help="exit once every hosted vehicle has left the road",
     )
+    parser.add_argument(
+        "--keys", help="the run's key directory (`platoon keys`): sign and verify (default: off)"
+    )
     return parser
 
 
@@ -364,6 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(set(args.ids)) != len(args.ids):
         parser.error("argument --id: a vehicle id is given twice")
     config = load_config(args.scenario)
+    trusts = {vid: Trust.load(args.keys, vehicle_principal(vid)) for vid in args.ids}
     rclpy.init(args=argv)
     use_sim_time = Parameter("use_sim_time", Parameter.Type.BOOL, True)
     cavs: list[CavNode] = []
@@ -376,6 +408,7 @@ def main(argv: list[str] | None = None) -> int:
                     Mode(args.mode),
                     config.v2x,
                     config.seed,
+                    trusts[vid],
                     parameter_overrides=[use_sim_time],
                 )
             )

@@ -24,12 +24,15 @@ from rclpy.signals import (
     uninstall_signal_handlers,
 )
 
+from platoon.agents.screening import RateLimit, Refusal
 from platoon.engine import Overrides, SimConfig, announced
 from platoon.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ScenarioError, UsageError
 from platoon.scenario import load
+from platoon.security import COORDINATOR, WORLD, MessageKind
 from platoon.types import VehicleClass
 from platoon_msgs_py.channels import VEHICLE_PARAMS
 from platoon_msgs_py.convert import InvalidMessageError
+from platoon_msgs_py.trust import Trust, wall_time_s
 from tools.cli import scenario_message
 
 #: Default time to wait for a node that should answer (a CAV's beacon, the coordinator's step).
@@ -180,3 +183,65 @@ def run_nodes(
     if seen and code in (0, EXIT_INTERRUPTED):  # stopped by a signal, even if it ended cleanly
         code = EXIT_TERMINATED if signal.SIGTERM in seen else EXIT_INTERRUPTED
     return code
+
+
+MESSAGES_PER_STEP = 3.0  #: the rate limit of a topic, messages per step of its sender
+BURST_MESSAGES = 16.0  #: and the burst it allows
+
+
+class Signatures:
+    """A node's signing and checking on its mode's clock (`platoon_msgs_py.trust`).
+
+    Lockstep: generation times are sim times and the world's step is the clock (`clock_s`, the
+    newest sim time the node knows): the infrastructure's messages (world, coordinator) set it,
+    and a vehicle's beacon may be up to two steps ahead of it (the vehicle ahead may answer
+    first). Real time: the system clock, on every host (kept in sync by NTP or PTP).
+    """
+
+    def __init__(self, node: Node, trust: Trust | None, lockstep: bool, step_s: float) -> None:
+        self.node = node
+        self.trust = trust or Trust(None, None)
+        self.lockstep = lockstep
+        self.step_s = step_s
+        self.clock_s = 0.0
+        # 3 messages a step on each topic (a sender sends one), bursts of 16 (a new
+        # subscription's history is screened by step before it gets here)
+        self.limit = RateLimit(per_s=MESSAGES_PER_STEP / step_s, burst=BURST_MESSAGES)
+        self.rate_limited = 0
+
+    def sign(self, msg: Any, kind: MessageKind, stamp_s: float) -> Any:
+        """`msg` signed (in place) at its sim time `stamp_s`, or now in real time."""
+        return self.trust.sign(msg, kind, stamp_s if self.lockstep else wall_time_s())
+
+    def refused(
+        self, msg: Any, kind: MessageKind, sender: str, stream: str, *, latched: bool = False
+    ) -> bool:
+        """Whether a received message on topic `stream` fails its checks: a flood beyond the
+        topic's rate limit, then the signature's (counted by reason in `counts`; a warning
+        every 5 s at most)."""
+        if self.trust.enabled and not self.limit.allows(
+            stream, self.clock_s if self.lockstep else time.monotonic()
+        ):
+            self.rate_limited += 1
+            return True
+        if not self.lockstep:
+            now_s = wall_time_s()
+        elif sender in (WORLD, COORDINATOR):
+            stamp = msg.header.stamp
+            now_s = max(self.clock_s, stamp.sec + stamp.nanosec * 1e-9)
+        else:
+            now_s = self.clock_s + 2 * self.step_s
+        why = self.trust.check(msg, kind, sender, now_s, latched=latched)
+        if why is None:
+            return False
+        self.node.get_logger().warning(
+            f"refused a {kind.name.lower()} claiming {sender}: {why}", throttle_duration_sec=5.0
+        )
+        return True
+
+    def counts(self) -> dict[str, int]:
+        """Refusals by reason: the rate limit's and the signatures'."""
+        counts = self.trust.counts()
+        if self.rate_limited:
+            counts[Refusal.RATE_LIMITED.value] = self.rate_limited
+        return counts

@@ -34,6 +34,7 @@ from rosgraph_msgs.msg import Clock
 from nodes.common import (
     DEFAULT_TIMEOUT_S,
     Mode,
+    Signatures,
     announced_overrides,
     describe,
     ensure_loopback,
@@ -42,11 +43,12 @@ from nodes.common import (
     run_nodes,
     spin_until,
 )
+from platoon.agents.intake import BeaconIntake, Taken
 from platoon.agents.screening import BeaconScreen, Refusal
+from platoon.agents.suspicion import SuspicionBooks
 from platoon.agents.watchdog import Verdict, Watchdog
 from platoon.agents.world import (
     finish,
-    implausible,
     sensings,
     snapshot,
     step_events,
@@ -55,8 +57,8 @@ from platoon.engine import ReportedState, SimConfig, Simulation, planned_cav_ids
 from platoon.engine.summary import percentiles_ms, run_summary
 from platoon.errors import RunFailedError
 from platoon.road.traffic import Neighbours
+from platoon.security import COORDINATOR, WORLD, MessageKind, vehicle_principal
 from platoon.types import (
-    Beacon,
     EventKind,
     FormationStep,
     LinkMode,
@@ -76,6 +78,7 @@ from platoon_msgs_py.channels import (
     WORLD_STATE,
 )
 from platoon_msgs_py.convert import InvalidMessageError
+from platoon_msgs_py.trust import Trust
 from tools.cli import ArgumentParser, check_parent_dir, seconds, usage_errors
 from tools.isolation import GRAPH_CHECK_S, LINGER_S, another_run
 
@@ -86,7 +89,14 @@ RECORDER_NODE = "platoon_recorder"
 class WorldNode(Node):
     """The traffic world around one engine (single-lane or corridor)."""
 
-    def __init__(self, config: SimConfig, mode: Mode, timeout_s: float, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        config: SimConfig,
+        mode: Mode,
+        timeout_s: float,
+        trust: Trust | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__("world", **kwargs)
         self.declare_parameter("mode", str(mode), describe("lockstep or realtime", read_only=True))
         self.declare_parameter(
@@ -106,10 +116,8 @@ class WorldNode(Node):
         self.expected_cavs = set(planned_cav_ids(config))
         self.taken_over: set[int] = set()
         self.events: list[WorldEvent] = []
-        self._hello: set[int] = set()
         self._up: set[int] = set()  # CAV nodes seen ready
-        self._beacons: dict[int, Beacon] = {}  # latest beacon per vehicle (lockstep: this step)
-        self._beacon_seen_s: dict[int, float] = {}
+        self.intake = BeaconIntake(mode is Mode.LOCKSTEP, config.model.step_s)
         self._formation: dict[int, FormationStep] = {}
         self._sensing_pubs: dict[int, Any] = {}
         self._params: set[int] = set()  # CAVs whose announced parameters arrived
@@ -134,6 +142,21 @@ class WorldNode(Node):
         self.watchdog = Watchdog(deadline_s, self.timeout_s)
         self._changes_told = 0  # link-mode changes of the engine published as events so far
         self.screen = BeaconScreen()  # beacons refused, by reason (summary: v2v.rejected)
+        self.signatures = Signatures(self, trust, mode is Mode.LOCKSTEP, config.model.step_s)
+        self.books = SuspicionBooks()  # refusals told, detections (summary: misbehaviour)
+
+    # ---- trust --------------------------------------------------------------------------------
+    def refusals(self) -> dict[str, int]:
+        """Every message this node refused, by reason (screen, signatures, plausibility)."""
+        counts = dict(self.screen.refused)
+        for why, n in self.signatures.counts().items():
+            counts[why] = counts.get(why, 0) + n
+        return counts
+
+    def _suspect(self, reporter: int, suspect: int, reason: str) -> None:
+        detail = self.books.suspect(reporter, suspect, reason, self.sim.time_s)
+        if detail is not None:
+            self._event(EventKind.MISBEHAVIOUR, suspect, detail)
 
     # ---- inputs -------------------------------------------------------------------------------
     def _on_beacon(self, vid: int, msg: V2VBeacon, info: Any) -> None:
@@ -145,28 +168,50 @@ class WorldNode(Node):
             return
         if not self.screen.admits(beacon, vid, self.sim.step_index):
             return
-        if beacon.seq == 0:
-            self._hello.add(beacon.vehicle_id)
+        if self.signatures.refused(
+            msg, MessageKind.BEACON, vehicle_principal(vid), BEACONS.topic_for(vid)
+        ):
             return
-        known = self._beacons.get(beacon.vehicle_id)
-        if known is not None and beacon.step < known.step:
-            return  # an old one (a transient-local history delivered late)
-        self._beacons[beacon.vehicle_id] = beacon
-        self._beacon_seen_s[beacon.vehicle_id] = time.monotonic()
-        self._latency_ns.append(info["received_timestamp"] - info["source_timestamp"])
+        if beacon.distrusted_id:
+            self._suspect(vid, beacon.distrusted_id, "its beacons disagree with radar or physics")
+        model = self.sim.model_of(vid, VehicleClass.CAV)
+        watched = vid in self.watchdog.fallback_since_s
+        taken = self.intake.take(vid, beacon, model, time.monotonic(), watched)
+        if taken is Taken.STATE:
+            self._latency_ns.append(info["received_timestamp"] - info["source_timestamp"])
+        elif taken is Taken.REFUSED and self.intake.refusal is not None:
+            why, detail = self.intake.refusal
+            self.screen.refuse(why)  # refused, not a reason to take the vehicle over
+            if why is Refusal.EQUIVOCATION:
+                self._suspect(0, vid, detail)
+            self.get_logger().warning(
+                f"refused a beacon of vehicle {vid}: {detail}", throttle_duration_sec=5.0
+            )
 
     def _on_formation(self, msg: FormationStepMsg) -> None:
+        if self.signatures.refused(
+            msg, MessageKind.FORMATION_STEP, COORDINATOR, FORMATION_STEP.topic
+        ):
+            return
         try:
             step = FORMATION_STEP.from_msg(msg)
         except InvalidMessageError as exc:
             self.get_logger().warning(f"ignored a bad formation step: {exc}")
             return
-        self._formation[step.step] = step
+        if self.mode is Mode.LOCKSTEP:
+            self._formation[step.step] = step
+        else:  # real time: the commands a CAV may apply from now on (it applies only these)
+            self.command_seq.update(zip(step.vehicle_ids, step.command_seqs, strict=True))
 
-    def _on_params(self, msg: Any) -> None:
+    def _on_params(self, vid: int, msg: Any) -> None:
         """A CAV node's announced parameters: its referee bounds, fuel and measures use them."""
+        principal = vehicle_principal(vid)
+        if self.signatures.refused(
+            msg, MessageKind.VEHICLE_PARAMS, principal, VEHICLE_PARAMS.topic_for(vid), latched=True
+        ):
+            return
         got = announced_overrides(self, msg, self.config)
-        if got is not None and got[0] in self.expected_cavs:
+        if got is not None and got[0] == vid and vid in self.expected_cavs:
             self.sim.set_overrides(*got)
             self._params.add(got[0])
 
@@ -187,7 +232,7 @@ class WorldNode(Node):
             self.create_subscription(
                 VehicleParamsMsg,
                 VEHICLE_PARAMS.topic_for(vid),
-                self._on_params,
+                lambda msg, vid=vid: self._on_params(vid, msg),
                 VEHICLE_PARAMS.profile(),
             )
         return pub
@@ -204,7 +249,14 @@ class WorldNode(Node):
         clock = Clock()
         clock.clock = Time(nanoseconds=round(snap.stamp_s * 1e9)).to_msg()
         self._clock_pub.publish(clock)
-        self._state_pub.publish(WORLD_STATE.to_msg(snap))
+        self._state_pub.publish(
+            self.signatures.sign(WORLD_STATE.to_msg(snap), MessageKind.WORLD_STATE, snap.stamp_s)
+        )
+        self.signatures.clock_s = snap.stamp_s
+        self.intake.world_at(snap)
+        told = self.books.refusals_to_tell(self.refusals(), time.monotonic())
+        if told is not None:
+            self._event(EventKind.REJECTED, 0, told)
         return snap
 
     def _live_cavs(self, snap: WorldSnapshot) -> list[int]:
@@ -214,7 +266,7 @@ class WorldNode(Node):
     def _ready(self, vid: int) -> bool:
         """A CAV node is up: its hello and its parameters arrived and its sensing subscription
         is in the graph."""
-        if vid not in self._hello or vid not in self._params:
+        if vid not in self.intake.hello or vid not in self._params:
             return False
         subs = self.get_subscriptions_info_by_topic(SENSING.topic_for(vid))
         return any(info.node_name == f"cav_{vid}" for info in subs)
@@ -234,7 +286,10 @@ class WorldNode(Node):
         bye = Sensing(
             vid, False, 0, 0.0, 0.0, 0.0, 0.0, self.sim.time_s, self.sim.step_index, on_road=False
         )
-        self._sensing_pub(vid).publish(SENSING.to_msg(bye))
+        self._sensing_pub(vid).publish(self._sensing_msg(bye))
+
+    def _sensing_msg(self, sensing: Any) -> Any:
+        return self.signatures.sign(SENSING.to_msg(sensing), MessageKind.SENSING, sensing.stamp_s)
 
     # ---- the run ------------------------------------------------------------------------------
     def check_alone(self, executor: SingleThreadedExecutor) -> None:
@@ -265,7 +320,7 @@ class WorldNode(Node):
         view = self.sim.begin_step()
         on_road = self.sim.vehicles
         for vid in on_road["vehicle_id"][on_road["vehicle_class"] == VehicleClass.CAV].tolist():
-            if vid not in self._hello and vid not in self.taken_over:
+            if vid not in self.intake.hello and vid not in self.taken_over:
                 self.take_over(vid, "its node never came up")
         snap = self._publish_state()
         step = snap.step
@@ -277,31 +332,21 @@ class WorldNode(Node):
         live = self._live_cavs(snap)
         for sensing in sensings(self.sim, view, self.command_seq):
             if sensing.vehicle_id in live:
-                self._sensing_pub(sensing.vehicle_id).publish(SENSING.to_msg(sensing))
+                self._sensing_pub(sensing.vehicle_id).publish(self._sensing_msg(sensing))
         # Reliable, transient-local topics: nothing is re-sent; a node that does not answer in
         # time is down (or hung), and is taken over below.
         spin_until(
             executor,
-            lambda: all(self._reported_step(v) == step + 1 for v in live),
+            lambda: all(self.intake.reported_step(v) == step + 1 for v in live),
             self.timeout_s,
         )
         reported = {}
-        index = {v: i for i, v in enumerate(snap.vehicle_id.tolist())}
         for vid in live:
-            beacon = self._beacons.get(vid)
+            beacon = self.intake.beacons.get(vid)
             if beacon is None or beacon.step != step + 1:
-                self.take_over(vid, f"no beacon for step {step + 1} in {self.timeout_s:g} s")
-                continue
-            i = index[vid]
-            why = implausible(
-                float(snap.position_m[i]),
-                float(snap.speed_mps[i]),
-                beacon.position_m,
-                beacon.speed_mps,
-                self.sim.model_of(vid, VehicleClass.CAV),
-            )
-            if why is not None:
-                self.take_over(vid, f"implausible state for step {step + 1}: {why}")
+                self.take_over(
+                    vid, f"no plausible beacon for step {step + 1} in {self.timeout_s:g} s"
+                )
                 continue
             reported[vid] = ReportedState(
                 beacon.position_m,
@@ -313,10 +358,6 @@ class WorldNode(Node):
             )
         self._finish(view, snap, reported)
         return True
-
-    def _reported_step(self, vid: int) -> int:
-        beacon = self._beacons.get(vid)
-        return -1 if beacon is None else beacon.step
 
     def _admit(self, executor: SingleThreadedExecutor) -> None:
         """Lockstep: before a CAV enters, wait (sim time stands still) for its node to be up."""
@@ -390,7 +431,7 @@ class WorldNode(Node):
             fallback = frozenset(self.watchdog.fallback_since_s)
             for s in sensings(self.sim, view, self.command_seq, fallback):
                 if s.vehicle_id not in self.taken_over:
-                    self._sensing_pub(s.vehicle_id).publish(SENSING.to_msg(s))
+                    self._sensing_pub(s.vehicle_id).publish(self._sensing_msg(s))
             self._finish(view, snap, reported)
             next_tick += dt
             wait_s = next_tick - time.monotonic()
@@ -405,11 +446,11 @@ class WorldNode(Node):
         now, reported = time.monotonic(), {}
         index = {v: i for i, v in enumerate(snap.vehicle_id.tolist())}
         for vid in self._live_cavs(snap):
-            if vid not in self._hello and vid not in self._beacons:
+            if vid not in self.intake.hello and vid not in self.intake.beacons:
                 self.take_over(vid, "its node never came up")
                 continue
             entered = self._entered_at.get(vid, 0.0)
-            seen = self._beacon_seen_s.get(vid)
+            seen = self.intake.seen_s.get(vid)
             seen = seen if seen is not None and seen >= entered else None
             if seen is None and now - entered <= self.watchdog.deadline_s:
                 continue  # just entered: its first beacon is on its way (the engine drives)
@@ -418,7 +459,7 @@ class WorldNode(Node):
                 vid,
                 now,
                 seen,
-                self._beacons.get(vid),
+                self.intake.beacons.get(vid),
                 float(snap.position_m[i]),
                 float(snap.speed_mps[i]),
                 at_s,
@@ -449,7 +490,9 @@ class WorldNode(Node):
             "takeovers": sorted(self.taken_over),
             "v2v_latency_ms": percentiles_ms(self._latency_ns),
         }
-        summary["v2v"]["rejected"] = dict(sorted(self.screen.refused.items()))
+        summary["v2v"]["rejected"] = dict(sorted(self.refusals().items()))
+        summary["misbehaviour"] = self.books.misbehaviour
+        summary["signed"] = self.signatures.trust.enabled
         return summary
 
 
@@ -472,6 +515,9 @@ def build_parser() -> ArgumentParser:
     )
     parser.add_argument("--summary", type=Path, help="write the run's summary.json here")
     parser.add_argument(
+        "--keys", help="the run's key directory (`platoon keys`): sign and verify (default: off)"
+    )
+    parser.add_argument(
         "--recorded",
         action="store_true",
         help="a recorder runs: start only once it listens to every topic",
@@ -488,11 +534,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.summary is not None:  # written at the end: its directory must be there now
         check_parent_dir(args.summary, "--summary")
     config = load_config(args.scenario)
+    trust = Trust.load(args.keys, WORLD)
     rclpy.init(args=ros_argv)
     node = WorldNode(
         config,
         Mode(args.mode),
         args.timeout_s,
+        trust,
         parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, False)],
     )
     drive = node.run_lockstep if node.mode is Mode.LOCKSTEP else node.run_realtime

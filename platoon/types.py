@@ -76,6 +76,7 @@ class Beacon:
     stamp_s: float  #: sim time of the state, s
     step: int  #: sim step index of the state (lockstep key)
     link_mode: LinkMode = LinkMode.COOPERATIVE  #: what it drives on; hazard lights from SAFE_STOP
+    distrusted_id: int = 0  #: a vehicle ahead whose beacons it distrusts (drives on radar); 0 none
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,8 @@ class EventKind(IntEnum):
     SAFE_STOP = 7  #: its radar was lost too: a safe stop, hazard lights on
     FALLBACK = 8  #: its controller missed the deadline: the platform's watchdog brakes it
     HANDBACK = 9  #: its controller took over again from the watchdog's state
+    REJECTED = 10  #: messages refused at the world (signature, replay, implausible): by reason
+    MISBEHAVIOUR = 11  #: a sender lies with a valid key: a CAV distrusts it, or it equivocates
 
 
 @dataclass(frozen=True)

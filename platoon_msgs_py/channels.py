@@ -186,6 +186,7 @@ BEACONS: Final = Channel(
         seq=U32,
         step=U64,
         link_mode=LINK_MODE,
+        distrusted_id=U32,
     ),
     qos.BEACON_LOCKSTEP,
     realtime_qos=qos.V2V,

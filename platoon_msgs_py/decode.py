@@ -17,6 +17,7 @@ import struct
 from pathlib import Path
 from typing import Any, Final, TypeVar
 
+import numpy as np
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -55,6 +56,9 @@ def type_name(short: str) -> str:
 MSG_TYPES: Final = tuple(type_name(n) for n in MSG_NAMES)
 """Full type names (``platoon_msgs/msg/<Name>``), in :data:`MSG_NAMES` order."""
 
+SIGNATURE_TYPE: Final = f"{MSG_PACKAGE}/msg/Signature"
+"""The nested type every message that carries authority ends with (``platoon.security``)."""
+
 _REPO_MSG_DIR: Final = Path(__file__).resolve().parent.parent / "ros_ws/src/platoon_msgs/msg"
 
 
@@ -74,7 +78,7 @@ def msg_dir() -> Path:
     """The directory holding the ``platoon_msgs`` ``.msg`` files."""
     candidates = _candidates()
     for path in candidates:
-        if all((path / f"{name}.msg").is_file() for name in MSG_NAMES):
+        if all((path / f"{name}.msg").is_file() for name in (*MSG_NAMES, "Signature")):
             return path
     tried = ", ".join(str(p) for p in candidates)
     raise FileNotFoundError(f"platoon_msgs .msg files not found (tried: {tried})")
@@ -84,7 +88,9 @@ def msg_dir() -> Path:
 def msg_texts() -> dict[str, str]:
     """The ``.msg`` text of every platoon_msgs message, keyed by full type name."""
     directory = msg_dir()
-    return {type_name(n): (directory / f"{n}.msg").read_text(encoding="utf-8") for n in MSG_NAMES}
+    texts = {type_name(n): (directory / f"{n}.msg").read_text(encoding="utf-8") for n in MSG_NAMES}
+    texts[SIGNATURE_TYPE] = (directory / "Signature.msg").read_text(encoding="utf-8")
+    return texts
 
 
 @functools.cache
@@ -162,7 +168,19 @@ def encode(message: Message[T], obj: T) -> bytes:
         if isinstance(value, WireStamp):
             stamp = types["builtin_interfaces/msg/Time"](sec=value.sec, nanosec=value.nanosec)
             values[name] = types["std_msgs/msg/Header"](stamp=stamp, frame_id=ROAD_FRAME)
+    if any(field == "signature" for field, _ in store.fielddefs[message.type_name][1]):
+        values["signature"] = unsigned()  # the engine speaks for nobody: an unsigned message
     return serialize(types[message.type_name](**values), message.type_name)
+
+
+def unsigned() -> Any:
+    """A rosbags ``Signature`` of an unsigned message (all zero, no certificate)."""
+    return typestore().types[SIGNATURE_TYPE](
+        signer=np.zeros(8, np.uint8),
+        generation_time_ns=0,
+        value=np.zeros(64, np.uint8),
+        certificate=np.zeros(0, np.uint8),
+    )
 
 
 def encode_clock(stamp_ns: int) -> bytes:

@@ -64,17 +64,30 @@ def canonical(raw: bytes, msgtype: str) -> bytes:
     """The message's CDR with zero alignment padding: the bytes every writer agrees on.
 
     CDR leaves the content of padding bytes open, and rclpy's serializer does not always zero
-    them (seen after int8 sequences), so byte-for-byte comparisons use these bytes.
+    them (seen after int8 sequences), so byte-for-byte comparisons use these bytes. A
+    signature is reset to unsigned: each run has keys of its own, and the embedded engine signs
+    nothing (`signed_bytes` keeps it).
     """
+    message = decode.deserialize(raw, msgtype)
+    if hasattr(message, "signature"):
+        message.signature = decode.unsigned()
+    return decode.serialize(message, msgtype)
+
+
+def signed_bytes(raw: bytes, msgtype: str) -> bytes:
+    """`canonical`, signature kept (two runs with the same keys sign the same bytes)."""
     return decode.serialize(decode.deserialize(raw, msgtype), msgtype)
 
 
-def messages(run_dir: Path, topic_prefix: str = "") -> Iterator[tuple[str, int, Any, bytes]]:
+def messages(
+    run_dir: Path, topic_prefix: str = "", *, signed: bool = False
+) -> Iterator[tuple[str, int, Any, bytes]]:
     """(topic, log time ns, decoded message, canonical CDR bytes) of a recording, in log-time
-    order."""
+    order; `signed`: the bytes with their signatures (`signed_bytes`)."""
+    as_bytes = signed_bytes if signed else canonical
     store = decode.typestore()
     with AnyReader([run_dir], default_typestore=store) as reader:
         connections = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
         for connection, timestamp, raw in reader.messages(connections=connections):
             message = reader.deserialize(raw, connection.msgtype)
-            yield connection.topic, timestamp, message, canonical(raw, connection.msgtype)
+            yield connection.topic, timestamp, message, as_bytes(raw, connection.msgtype)

@@ -60,6 +60,8 @@ CARRIES = {
 #: Message fields with no dataclass field of their own: Sensing.speed_capped carries whether
 #: speed_cap_mps is finite (the core's "no cap" is inf; floats on the wire are finite).
 WIRE_ONLY = {"Sensing": {"speed_capped"}}
+#: Messages that carry authority end with their signer's signature (`platoon.security`).
+SIGNED = {"V2VBeacon", "Sensing", "PlatoonCommand", "FormationStep", "WorldState", "VehicleParams"}
 
 
 # --- the field specs against the .msg files ---------------------------------------------------
@@ -86,7 +88,9 @@ def test_every_dataclass_field_has_a_message_field() -> None:
         msg_fields = {f for f, _ in store.fielddefs[decode.type_name(name)][1]}
         data_fields = {f.name for f in fields(cls)} - {"stamp_s"}
         assert data_fields <= msg_fields, f"{name} lacks {sorted(data_fields - msg_fields)}"
-        wire_only = {"header"} | WIRE_ONLY.get(name, set())
+        wire_only = (
+            {"header"} | WIRE_ONLY.get(name, set()) | ({"signature"} if name in SIGNED else set())
+        )
         assert msg_fields - data_fields == wire_only, f"{name}: {msg_fields - data_fields}"
 
 
@@ -97,7 +101,7 @@ def test_spec_is_the_msg_file(message: Message[Any]) -> None:
     assert CARRIES[message.name] is message.carries
     store = decode.typestore()
     constants, msg_fields = store.fielddefs[message.type_name]
-    want = [(name, _msg_type(desc)) for name, desc in msg_fields]
+    want = [(name, _msg_type(desc)) for name, desc in msg_fields if name != "signature"]
     assert [w for f in message.fields for w in f.kind.wire_fields(f)] == want
     defined = {name: value for name, _, value in constants}
     for f in message.fields:
@@ -263,14 +267,14 @@ def test_offered_qos_yaml_reads_back_in_rosbags(channel: Any, lockstep: bool) ->
 
 def test_msg_texts_are_the_package_files() -> None:
     texts = decode.msg_texts()
-    assert tuple(texts) == decode.MSG_TYPES
+    assert tuple(texts) == (*decode.MSG_TYPES, decode.SIGNATURE_TYPE)  # a channel's or nested
     msg_dir = ROOT / "ros_ws" / "src" / "platoon_msgs" / "msg"
     assert decode.msg_dir() == msg_dir
     for name in decode.MSG_NAMES:
         assert texts[decode.type_name(name)] == (msg_dir / f"{name}.msg").read_text()
-    assert {p.stem for p in msg_dir.glob("*.msg")} == set(decode.MSG_NAMES)  # each in the table
+    assert {p.stem for p in msg_dir.glob("*.msg")} == {*decode.MSG_NAMES, "Signature"}
     cmake = (ROOT / "ros_ws" / "src" / "platoon_msgs" / "CMakeLists.txt").read_text()
-    for name in decode.MSG_NAMES:
+    for name in (*decode.MSG_NAMES, "Signature"):
         assert f'"msg/{name}.msg"' in cmake, name
     with pytest.raises(KeyError):
         decode.type_name("Nope")

@@ -89,15 +89,17 @@ SAMPLES = [
 #: V2VBeacon, Sensing and WorldState changed once, on purpose, when their messages gained
 #: link_mode / ahead_connected and fallback / the link_mode column (issue 9, "V2V in every
 #: mode"; the samples carry non-default values of them); the others are the original pins.
+#: The six messages that carry authority changed once more when they gained `signature` (and
+#: V2VBeacon `distrusted_id`; issue 10, trusted V2V): unsigned here, as the engine records them.
 GOLDEN_SHA256 = {
-    "V2VBeacon": "2286ee8ba062f71d117ae4f7fa622570856efbcaca63eea6abf021b47fb35d4d",
-    "Sensing": "d8598deab2aa2216c715177b101fbd857a6e102a40d3aa2473e12cb8515b2e49",
-    "PlatoonCommand": "314d077ed5b3c99db17e5aab46e96914cb7925c64294e7ef4cd8a56987f8877a",
+    "V2VBeacon": "4b295bfeafbb658c7806da6d56b6dfcc9173a79149d7453abf41b87e14544f7e",
+    "Sensing": "a99273f7498e8c545e06c7ce6f88c1e5c462cf013260f66ca38e8a49101b4a2a",
+    "PlatoonCommand": "76ae18ae2c4c934297bf1784063f9a8da10f5bec697f2d690e8e874db9ddfa12",
     "PlatoonStatus": "a34bd48c35801d59323be63bf8cd229cd783aab3db4fc3d710e81fa5a4a15c75",
-    "WorldState": "de25c1ee81d763ecde4dc76461f75925b8650311f9df854b2ba3a8b4663435f8",
-    "FormationStep": "643f3f873f589b649663a5728f58c1fecc9833e862ba4f8f2f34875353f314a7",
+    "WorldState": "700cfd24d284072aece5206fa0e294b50c074e2dd3ac352f024023a0224bab51",
+    "FormationStep": "897a94ec1f996993c5a9aabaac11b69f9860dc08f3f94937bdef821052e132fc",
     "WorldEvent": "fee6b8f42c10dec09d51e2a0a5ad27cc97a30a83d74182ca125f147c37d5294a",
-    "VehicleParams": "bce8099e6f2e4cbba74cdcde1d7f9104bb0cb645a7faf993071e09740b246d0f",
+    "VehicleParams": "d0668ee5569ccdf2a08bb06f9e37f7655c272f68a7b45b3e4ae6c6c01cf9c1d7",
 }
 
 
@@ -180,7 +182,14 @@ def test_decoded_fields_equal_rclpy_fields(ros: SimpleNamespace) -> None:
             if field == "header":
                 continue
             want, got = getattr(msg, field), getattr(decoded, field)
-            if isinstance(got, np.ndarray):
+            if field == "signature":  # nested: field by field
+                for part in want.get_fields_and_field_types():
+                    np.testing.assert_array_equal(
+                        np.asarray(getattr(got, part)),
+                        np.asarray(getattr(want, part)),
+                        err_msg=f"{type_name}.signature.{part}",
+                    )
+            elif isinstance(got, np.ndarray):
                 np.testing.assert_array_equal(
                     got, np.asarray(want), err_msg=f"{type_name}.{field}"
                 )

@@ -43,7 +43,7 @@ def _header(ns: int) -> Any:
 
 def _world(step: int, ns: int, vehicles: dict[str, np.ndarray[Any, Any]]) -> bytes:
     ws = decode.typestore().types["platoon_msgs/msg/WorldState"]
-    msg = ws(header=_header(ns), step=step, collisions=0, **vehicles)
+    msg = ws(header=_header(ns), signature=decode.unsigned(), step=step, collisions=0, **vehicles)
     return decode.serialize(msg, "platoon_msgs/msg/WorldState")
 
 
@@ -112,6 +112,7 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
             for v in range(3):
                 beacon = beacon_t(
                     header=_header(ns),
+                    signature=decode.unsigned(),
                     vehicle_id=v,
                     lane=0,
                     position_m=float(step),
@@ -124,6 +125,7 @@ def make_replay_run(run_dir: Path) -> dict[str, list[tuple[int, bytes]]]:
                     seq=step + 1,
                     step=step,
                     link_mode=0,
+                    distrusted_id=0,
                 )
                 put(BEACON_TOPIC, ns, decode.serialize(beacon, plan[BEACON_TOPIC]))
             if step % 10 == 5:

@@ -35,7 +35,15 @@ def events_of(run_dir: Path) -> list[tuple[EventKind, int]]:
 def lossy_lockstep(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("runs")
     args = ["run", HIL, "--mode", "lockstep", "--v2v-loss", "0.9", "--out", str(out)]
-    return run_dir_of(platoon([*args, "--no-render"]).stdout)
+    return run_dir_of(platoon([*args, "--keys", str(hil_keys(out)), "--no-render"]).stdout)
+
+
+def hil_keys(out: Path) -> Path:
+    """One key directory for the HIL runs of this module (made once)."""
+    keys = out.parent / "hil_keys"
+    if not keys.exists():
+        platoon(["keys", "--out", str(keys), "--scenario", HIL])
+    return keys
 
 
 def test_lockstep_with_90_percent_loss_degrades_safely_and_equals_embedded(
@@ -67,14 +75,19 @@ def test_lockstep_with_90_percent_loss_degrades_safely_and_equals_embedded(
 def test_two_lossy_lockstep_runs_record_the_same_content(
     lossy_lockstep: Path, tmp_path: Path
 ) -> None:
+    """With the same keys, a lockstep run signs the same bytes (RFC 6979, sim-time generation
+    times): signatures and certificates included, the two recordings hold the same messages."""
+    keys = hil_keys(lossy_lockstep.parent)
     args = ["run", HIL, "--mode", "lockstep", "--v2v-loss", "0.9", "--out", str(tmp_path)]
-    again = run_dir_of(platoon([*args, "--no-render"]).stdout)
+    again = run_dir_of(platoon([*args, "--keys", str(keys), "--no-render"]).stdout)
 
     def content(run: Path) -> list[tuple[str, bytes]]:
-        return sorted((topic, raw) for topic, _, _, raw in messages(run))
+        return sorted((topic, raw) for topic, _, _, raw in messages(run, signed=True))
 
     first, second = content(lossy_lockstep), content(again)
     assert len(first) > 3_000 and first == second
+    beacons = [m for topic, _, m, _ in messages(again, "/vehicle_") if topic.endswith("/beacon")]
+    assert beacons and all(any(m.signature.value) for m in beacons)  # every one signed
 
 
 def test_real_time_with_half_the_beacons_lost_degrades_safely(tmp_path: Path) -> None:

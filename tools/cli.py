@@ -54,6 +54,8 @@ NODE_COMMANDS = {
     "radio": "studies.radio",
     "report": "studies.report",
     "keys": "tools.keys",
+    "attack": "nodes.attacker",
+    "attack-suite": "studies.security",
 }
 MODES = ("lockstep", "realtime", "embedded")
 VEHICLE_ID_MAX = 2**32 - 1  #: uint32 on the wire; 0 means "no vehicle"
@@ -250,6 +252,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         cavs_per_process=args.cavs_per_process,
         timeout_s=args.timeout_s,
         render=not args.no_render,
+        keys=args.keys,
+        secure=not args.insecure,
+        attack=args.attack,
     )
     final, summary = execute(request)
     print(report(final, summary))
@@ -343,6 +348,25 @@ def build_parser() -> argparse.ArgumentParser:
         type=number(1.0, 10.0, "a rate of 1 to 10 Hz"),
         metavar="F",
         help="V2V beacons per second, 1..10 (sets channel.rate_hz)",
+    )
+    run.add_argument(
+        "--keys",
+        type=Path,
+        help="lockstep, realtime: the run's key directory (`platoon keys`; default: a fresh "
+        "authority for the run, deleted after it)",
+    )
+    run.add_argument(
+        "--insecure",
+        action="store_true",
+        help="lockstep, realtime: no signatures (any process on the domain can speak for a "
+        "vehicle)",
+    )
+    run.add_argument(
+        "--attack",
+        metavar="ARGS",
+        default="",
+        help='lockstep, realtime: start `platoon attack ARGS` on the run\'s domain (e.g. '
+        '"--class 2 --target 4 --insider")',
     )
     run.add_argument("--no-render", action="store_true", help="skip the Rerun .rrd")
     run.add_argument(

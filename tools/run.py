@@ -4,13 +4,20 @@ The run directory is built under a hidden `.<run_id>.partial` name and renamed w
 an interrupted or failed run never looks like a result. It holds `scenario.yaml` (the scenario
 as run, overrides applied), `summary.json`, and for distributed runs `run.mcap` with its rosbag2
 `metadata.yaml`, `run.rrd`, and `logs/` of every node process.
+
+A distributed run is signed: unless given `keys` (`platoon keys`), the launcher creates a run
+authority with a key for every planned CAV, the world and the coordinator in a private
+temporary directory, hands it to every node, and deletes it when the run ends.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shlex
+import shutil
 import signal
+import tempfile
 import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -25,6 +32,7 @@ from platoon.engine.summary import run_summary
 from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
 from platoon.metrics import format_table
 from platoon.scenario import parse
+from platoon.security import COORDINATOR, WORLD, create_authority, vehicle_principal
 from tools.isolation import DomainClaim, claim_domain
 from tools.launcher import Child, Launch
 from tools.runfile_writer import METADATA_YAML
@@ -41,6 +49,9 @@ class RunRequest:
     cavs_per_process: int = 1
     timeout_s: float = 10.0
     render: bool = True
+    keys: Path | None = None  #: the run's key directory; None: a fresh one (see `secure`)
+    secure: bool = True  #: sign and verify every message that carries authority
+    attack: str = ""  #: arguments of a `platoon attack` node to start on the run's domain
 
 
 def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
@@ -152,6 +163,13 @@ def _distributed(
     scenario = str(scenario_path)
     mode = ["--mode", request.mode]
     timeout = ["--timeout-s", str(request.timeout_s)]
+    made_keys: Path | None = None
+    if request.secure and request.keys is None:
+        made_keys = Path(tempfile.mkdtemp(prefix="platoon-keys-"))
+        principals = [WORLD, COORDINATOR, *map(vehicle_principal, planned_cav_ids(config))]
+        create_authority(made_keys / "keys", principals)
+    keys_dir = request.keys if made_keys is None else made_keys / "keys"
+    keys = ["--keys", str(keys_dir)] if request.secure else []
     try:
         recorder = launch.start(
             "recorder",
@@ -179,10 +197,13 @@ def _distributed(
                 "--summary",
                 str(summary_path),
                 "--recorded",
+                *keys,
             ],
             essential=True,
         )
-        launch.start("coordinator", ["coordinator", "--scenario", scenario], essential=True)
+        launch.start(
+            "coordinator", ["coordinator", "--scenario", scenario, *mode, *keys], essential=True
+        )
         if not launch.wait_for_line(world, "waiting up to", 60.0):
             raise RunFailedError(f"the world did not start: {launch.reason(world)}")
         ids = planned_cav_ids(config)
@@ -199,7 +220,14 @@ def _distributed(
                     *group,
                     *mode,
                     "--exit-when-done",
+                    *keys,
                 ],
+                essential=False,
+            )
+        if request.attack:
+            launch.start(
+                "attacker",
+                ["attack", *shlex.split(request.attack), *mode, *keys],
                 essential=False,
             )
         sampled = 0.0
@@ -226,6 +254,8 @@ def _distributed(
             raise _recorder_failed(recorder, run_dir)
     finally:
         launch.stop()
+        if made_keys is not None:
+            shutil.rmtree(made_keys, ignore_errors=True)
     summary: dict[str, Any] = json.loads(summary_path.read_text())
     summary_path.unlink()
     cavs = _cav_books(launch.children)

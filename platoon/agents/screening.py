@@ -25,6 +25,9 @@ class Refusal(StrEnum):
     MALFORMED = "malformed"  #: the converter refused it (NaN, out of range, truncated)
     WRONG_TOPIC = "wrong_topic"  #: it claims another vehicle than the topic's
     FUTURE_STEP = "future_step"  #: it describes a step more than MAX_STEPS_AHEAD ahead
+    RATE_LIMITED = "rate_limited"  #: more on one topic than its sender could send (a flood)
+    IMPLAUSIBLE = "implausible"  #: the world's referee: not a state the vehicle can reach
+    EQUIVOCATION = "equivocation"  #: a second, different signed state for one step
 
 
 @dataclass
@@ -46,4 +49,27 @@ class BeaconScreen:
         if current_step is not None and beacon.step > current_step + MAX_STEPS_AHEAD:
             self.refuse(Refusal.FUTURE_STEP)
             return False
+        return True
+
+
+@dataclass
+class RateLimit:
+    """A token bucket per stream (a topic): at most `burst` messages at once and `per_s` a
+    second after that, so a flood on one topic costs its receivers a counter, not a signature
+    check each. The clock is the caller's (sim time in lockstep, where a step is the unit of
+    work; the monotonic clock in real time). Memory: one entry per stream, and streams are the
+    receiver's own subscriptions."""
+
+    per_s: float
+    burst: float
+    _tokens: dict[str, tuple[float, float]] = field(default_factory=dict)  #: (tokens, at)
+
+    def allows(self, stream: str, now_s: float) -> bool:
+        """Take a token of `stream` at `now_s`; False (refuse) if there is none left."""
+        tokens, at = self._tokens.get(stream, (self.burst, now_s))
+        tokens = min(self.burst, tokens + max(now_s - at, 0.0) * self.per_s)
+        if tokens < 1.0:
+            self._tokens[stream] = (tokens, max(now_s, at))
+            return False
+        self._tokens[stream] = (tokens - 1.0, max(now_s, at))
         return True

@@ -49,7 +49,9 @@ class MessageKind(IntEnum):
     BEACON = 1  #: a vehicle's V2V state
     COMMAND = 2  #: the coordinator's command to a CAV
     SENSING = 3  #: the world's sensing message to a CAV
-    FORMATION_STEP = 4  #: the world's formation step
+    FORMATION_STEP = 4  #: the coordinator's formation step (its decision of a step)
+    WORLD_STATE = 5  #: the world's state of the road
+    VEHICLE_PARAMS = 6  #: a vehicle's announced parameters (latched)
 
 
 @dataclass(frozen=True)

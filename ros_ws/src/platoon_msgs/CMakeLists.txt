@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FormationStep.msg"
   "msg/WorldEvent.msg"
   "msg/VehicleParams.msg"
+  "msg/Signature.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

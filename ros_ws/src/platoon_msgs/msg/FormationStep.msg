@@ -7,3 +7,5 @@ std_msgs/Header header
 uint64 step             # sim step index decided, the lockstep key (steps)
 uint32[] vehicle_ids    # vehicles that were sent commands for this step (unitless)
 uint32[] command_seqs   # per vehicle: seq of the last command it was sent (unitless)
+
+platoon_msgs/Signature signature  # the signer's, over the rest of the message (platoon.security; all zero: unsigned)

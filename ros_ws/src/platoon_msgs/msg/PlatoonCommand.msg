@@ -19,3 +19,5 @@ float64 catchup_speed_mps  # JOIN: speed cap while catching up, m/s, frame road
 float64 catchup_timeout_s  # JOIN: after this long without joining, lead a new platoon, s (sim time)
 uint32 seq                 # per-vehicle command number, 1, 2, ... (unitless)
 uint16 platoon_index       # the vehicle's place in the platoon: 0 = leader, 1 = first follower, ... (unitless)
+
+platoon_msgs/Signature signature  # the signer's, over the rest of the message (platoon.security; all zero: unsigned)

@@ -27,3 +27,5 @@ uint32 command_seq        # lockstep: number of commands the coordinator has sen
 bool on_road              # false once the vehicle has left the road; its node may stop
 bool ahead_connected      # the vehicle ahead is a live CAV that beaconed this step's state (lockstep: wait for that beacon)
 bool fallback             # the platform's watchdog drives this vehicle: take own_* as the state and beacon it to hand back
+
+platoon_msgs/Signature signature  # the signer's, over the rest of the message (platoon.security; all zero: unsigned)

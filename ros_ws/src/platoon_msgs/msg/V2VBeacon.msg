@@ -29,3 +29,6 @@ uint8 role            # one of the ROLE_* constants
 uint32 seq            # per-sender sequence number, +1 per beacon; 0 = a hello: the node is up, the vehicle not yet on the road (unitless)
 uint64 step           # sim step index of the state, the lockstep key (steps)
 uint8 link_mode       # one of the LINK_* constants: what the vehicle drives on
+uint32 distrusted_id  # a connected vehicle ahead whose beacons this vehicle distrusts (it drives on radar); 0 = none (unitless)
+
+platoon_msgs/Signature signature  # the signer's, over the rest of the message (platoon.security; all zero: unsigned)

@@ -10,6 +10,8 @@ uint8 KIND_COOPERATIVE=6  # it recovered: cooperative control again
 uint8 KIND_SAFE_STOP=7  # its radar was lost too: a safe stop, hazard lights on
 uint8 KIND_FALLBACK=8   # its controller missed the deadline: the platform's watchdog brakes it
 uint8 KIND_HANDBACK=9   # its controller took over again from the watchdog's state
+uint8 KIND_REJECTED=10  # messages refused at the world (bad signature, replay, implausible, ...): counts by reason
+uint8 KIND_MISBEHAVIOUR=11  # a sender that lies with a valid key: a CAV distrusts it, or it equivocates
 
 # stamp: sim time of the event (s, sim clock); frame_id: "road".
 std_msgs/Header header

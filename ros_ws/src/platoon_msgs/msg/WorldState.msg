@@ -29,3 +29,5 @@ uint32[] platoon_id     # platoon the vehicle belongs to; 0 = in no platoon (uni
 uint8[] role            # ROLE_* constants of V2VBeacon (0 none, 1 leader, 2 follower, 3 joining)
 float64[] fuel_rate_lps # instantaneous fuel consumption rate, L/s
 uint8[] link_mode       # LINK_* constants: what each vehicle drives on
+
+platoon_msgs/Signature signature  # the signer's, over the rest of the message (platoon.security; all zero: unsigned)
