@@ -82,7 +82,7 @@ def signatures(n: int, per: int, repeats: int, out: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 50, 100])
+    parser.add_argument("--sizes", type=int, nargs="*", default=[10, 50, 100])
     parser.add_argument("--per-process", type=int, default=10)
     parser.add_argument("--realtime-size", type=int, default=10)
     parser.add_argument("--security-size", type=int, default=50,
@@ -111,6 +111,8 @@ def main() -> None:
                 )
         if args.security_size:
             signatures(args.security_size, args.per_process, args.security_repeats, out)
+        if not args.realtime_size:
+            return
         n = args.realtime_size
         path = scenario(n, out / f"rt{n}.yaml")
         s = run([str(path), "--mode", "realtime"], out)

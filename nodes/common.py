@@ -24,7 +24,7 @@ from rclpy.signals import (
     uninstall_signal_handlers,
 )
 
-from platoon.agents.screening import RateLimit, Refusal
+from platoon.agents.screening import RateLimit
 from platoon.engine import Overrides, SimConfig, announced
 from platoon.errors import EXIT_INTERRUPTED, EXIT_TERMINATED, ScenarioError, UsageError
 from platoon.scenario import load
@@ -207,7 +207,6 @@ class Signatures:
         # 3 messages a step on each topic (a sender sends one), bursts of 16 (a new
         # subscription's history is screened by step before it gets here)
         self.limit = RateLimit(per_s=MESSAGES_PER_STEP / step_s, burst=BURST_MESSAGES)
-        self.rate_limited = 0
 
     def sign(self, msg: Any, kind: MessageKind, stamp_s: float) -> Any:
         """`msg` signed (in place) at its sim time `stamp_s`, or now in real time."""
@@ -216,14 +215,11 @@ class Signatures:
     def refused(
         self, msg: Any, kind: MessageKind, sender: str, stream: str, *, latched: bool = False
     ) -> bool:
-        """Whether a received message on topic `stream` fails its checks: a flood beyond the
-        topic's rate limit, then the signature's (counted by reason in `counts`; a warning
-        every 5 s at most)."""
-        if self.trust.enabled and not self.limit.allows(
-            stream, self.clock_s if self.lockstep else time.monotonic()
-        ):
-            self.rate_limited += 1
-            return True
+        """Whether a received message on topic `stream` fails its checks (counted by reason in
+        `counts`; a warning every 5 s at most). The topic's rate limit is spent only on the
+        signature check, once every cheap check has passed: a flood of messages an outsider
+        signed with its own key (or none) never starves the genuine ones."""
+        clock_s = self.clock_s if self.lockstep else time.monotonic()
         if not self.lockstep:
             now_s = wall_time_s()
         elif sender in (WORLD, COORDINATOR):
@@ -231,7 +227,14 @@ class Signatures:
             now_s = max(self.clock_s, stamp.sec + stamp.nanosec * 1e-9)
         else:
             now_s = self.clock_s + 2 * self.step_s
-        why = self.trust.check(msg, kind, sender, now_s, latched=latched)
+        why = self.trust.check(
+            msg,
+            kind,
+            sender,
+            now_s,
+            latched=latched,
+            budget=lambda: self.limit.allows(stream, clock_s),
+        )
         if why is None:
             return False
         self.node.get_logger().warning(
@@ -240,8 +243,5 @@ class Signatures:
         return True
 
     def counts(self) -> dict[str, int]:
-        """Refusals by reason: the rate limit's and the signatures'."""
-        counts = self.trust.counts()
-        if self.rate_limited:
-            counts[Refusal.RATE_LIMITED.value] = self.rate_limited
-        return counts
+        """Refusals by reason (`platoon.security.Rejection`), the non-zero ones."""
+        return self.trust.counts()

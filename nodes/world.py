@@ -179,6 +179,9 @@ class WorldNode(Node):
         taken = self.intake.take(vid, beacon, model, time.monotonic(), watched)
         if taken is Taken.STATE:
             self._latency_ns.append(info["received_timestamp"] - info["source_timestamp"])
+        elif taken is Taken.OLD and self.mode is Mode.LOCKSTEP:  # an honest node never goes back
+            self.screen.refuse(Refusal.OLD_STEP)
+            self._suspect(0, vid, f"a signed state for step {beacon.step}, already past")
         elif taken is Taken.REFUSED and self.intake.refusal is not None:
             why, detail = self.intake.refusal
             self.screen.refuse(why)  # refused, not a reason to take the vehicle over

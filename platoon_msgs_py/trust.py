@@ -210,12 +210,20 @@ class Trust:
         return msg
 
     def check(
-        self, msg: Any, kind: MessageKind, sender: str, now_s: float, *, latched: bool = False
+        self,
+        msg: Any,
+        kind: MessageKind,
+        sender: str,
+        now_s: float,
+        *,
+        latched: bool = False,
+        budget: Callable[[], bool] | None = None,
     ) -> Rejection | None:
         """Why `msg` is refused (counted), or None: accepted (or security off). `sender` is
         the principal the message claims, `now_s` the receiver's clock on the signer's time
         base. A `latched` message (a vehicle's parameters, sent once) is checked for who
-        signed it and replays, not for its age. Never raises on what the message holds."""
+        signed it and replays, not for its age. `budget` guards the signature check (see
+        `Verifier.check`). Never raises on what the message holds."""
         if self.verifier is None:
             return None
         signed, certificate = signed_of(msg)
@@ -233,6 +241,7 @@ class Trust:
             sender=sender,
             now_s=now_s,
             certificate=certificate,
+            budget=budget,
         )
 
     def counts(self) -> dict[str, int]:

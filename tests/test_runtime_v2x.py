@@ -192,7 +192,8 @@ def test_beacons_on_the_wrong_topic_from_the_future_or_malformed_are_refused_and
 ) -> None:
     """A rogue node on the run's domain publishes, on a CAV's beacon topic, beacons claiming
     another vehicle, one for step 2^64 - 1 (which used to make the world ignore the real ones),
-    and NaN positions: each is refused and counted (`v2v.rejected`), the run is the honest one."""
+    NaN positions and unsigned ones 30 m ahead: each is refused and counted (`v2v.rejected`),
+    the run is the honest one."""
     import rclpy
     from platoon_msgs.msg import V2VBeacon  # type: ignore[attr-defined]
     from rclpy.node import Node
@@ -228,6 +229,7 @@ def test_beacons_on_the_wrong_topic_from_the_future_or_malformed_are_refused_and
             pub.publish(forged(second, 3, 100.0))  # another vehicle on this topic
             pub.publish(forged(first, 2**64 - 1, 100.0))  # from the future
             pub.publish(forged(first, 3, float("nan")))  # malformed
+            pub.publish(forged(first, 3, 130.0))  # well formed, unsigned: an outsider's
             time.sleep(0.05)
         out, err = run.communicate(timeout=300)
     finally:
@@ -243,6 +245,7 @@ def test_beacons_on_the_wrong_topic_from_the_future_or_malformed_are_refused_and
     assert rejected.get("wrong_topic", 0) > 10, rejected
     assert rejected.get("future_step", 0) > 10, rejected
     assert rejected.get("malformed", 0) > 10, rejected
+    assert rejected.get("unsigned", 0) > 10, rejected
     honest = Simulation(replace(load(short), record_trajectories=True)).run().trajectories
     config = load(short)
     for _, _, msg, _ in messages(run_dir, "/world/state"):

@@ -252,7 +252,8 @@ def test_each_rejection_reason_is_produced_and_counted(keys: SimpleNamespace) ->
     assert check(good) == "replay"
     flipped = bytes([good.signature[0] ^ 1]) + good.signature[1:]
     assert check(replace(good, signature=flipped)) == "bad_signature"
-    assert check(good, kind=MessageKind.COMMAND) == "bad_signature"  # a beacon is no command
+    other = sign(v4, content, T0_S + 0.001, kind=BEACON)
+    assert check(other, kind=MessageKind.COMMAND) == "bad_signature"  # a beacon is no command
     forged = sign(v4, b"beacon of vehicle 5", T0_S, kind=BEACON)
     assert v.check(forged, b"beacon of vehicle 5", kind=BEACON, sender=v5.name, now_s=T0_S,
                    certificate=v4.certificate_der) == "wrong_signer"  # fmt: skip
@@ -262,19 +263,23 @@ def test_each_rejection_reason_is_produced_and_counted(keys: SimpleNamespace) ->
     assert check(sign(v4, content, T0_S + 0.040, kind=BEACON)) is None  # the limit itself
     assert check(sign(v4, content, T0_S - 2.001, kind=BEACON)) == "stale"
     assert check(sign(v4, content, T0_S - 2.0, kind=BEACON)) is None
+    assert check(sign(v4, content, T0_S + 0.01, kind=BEACON), budget=lambda: False) == (
+        "rate_limited"  # every cheap check passed, but no budget for the signature check
+    )
     assert v.counts() == {
         "unsigned": 2,
         "malformed": 4,
         "bad_certificate": 2,
         "unknown_signer": 1,
-        "bad_signature": 2,
         "wrong_signer": 2,
         "future": 1,
         "stale": 1,
         "replay": 1,
+        "rate_limited": 1,
+        "bad_signature": 2,
     }
     assert list(v.counts()) == [r.value for r in Rejection]  # every reason, in check order
-    assert v.accepted == 3 and v.rejected == 16
+    assert v.accepted == 3 and v.rejected == 17
 
 
 def test_the_windows_are_parameters(keys: SimpleNamespace) -> None:
@@ -361,10 +366,13 @@ def test_any_single_byte_change_is_refused(
         raw = bytearray(signed.generation_time_ns.to_bytes(8, "big", signed=True))
         raw[index % 8] ^= xor
         signed = replace(signed, generation_time_ns=int.from_bytes(raw, "big", signed=True))
-    assert v.check(signed, content, kind=BEACON, sender=identity.name, now_s=T0_S) == (
-        "bad_signature"
-    )
-    assert v.counts()["bad_signature"] == before + 1 and v.accepted == 0
+    reason = v.check(signed, content, kind=BEACON, sender=identity.name, now_s=T0_S)
+    if field == "generation_time":  # a time moved out of the window is refused before
+        assert reason in ("bad_signature", "future", "stale")
+    else:
+        assert reason == "bad_signature"
+        assert v.counts()["bad_signature"] == before + 1
+    assert v.accepted == 0
 
 
 # ---- the replay cache ---------------------------------------------------------------------------

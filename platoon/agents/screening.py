@@ -25,7 +25,7 @@ class Refusal(StrEnum):
     MALFORMED = "malformed"  #: the converter refused it (NaN, out of range, truncated)
     WRONG_TOPIC = "wrong_topic"  #: it claims another vehicle than the topic's
     FUTURE_STEP = "future_step"  #: it describes a step more than MAX_STEPS_AHEAD ahead
-    RATE_LIMITED = "rate_limited"  #: more on one topic than its sender could send (a flood)
+    OLD_STEP = "old_step"  #: lockstep: a signed state for a step its sender already reported
     IMPLAUSIBLE = "implausible"  #: the world's referee: not a state the vehicle can reach
     EQUIVOCATION = "equivocation"  #: a second, different signed state for one step
 

@@ -40,18 +40,22 @@ MAX_CERTIFICATE_BYTES: Final = 4096  #: ours are about 500 bytes
 
 
 class Rejection(StrEnum):
-    """Why a message is refused, in the order the checks run (the values go to summary.json)."""
+    """Why a message is refused, in the order the checks run (the values go to summary.json):
+    every cheap check first, so that a flood costs a receiver dictionary lookups, and only a
+    message that could be genuine spends the `budget` of signature checks (ECDSA, ~0.1 ms)."""
 
     UNSIGNED = "unsigned"  #: no signature at all (None, empty or all zero)
     MALFORMED = "malformed"  #: a field of the wrong type or length, a time out of range
     BAD_CERTIFICATE = "bad_certificate"  #: the certificate it carries is not the authority's,
     #: not valid now, unreadable, or not the signer's (its HashedId8 differs)
     UNKNOWN_SIGNER = "unknown_signer"  #: no certificate known for the signer's HashedId8
-    BAD_SIGNATURE = "bad_signature"  #: the signature does not verify (or is not low-s)
-    WRONG_SIGNER = "wrong_signer"  #: a genuine signature, by another principal than claimed
+    WRONG_SIGNER = "wrong_signer"  #: the signer's certificate is another principal's than claimed
     FUTURE = "future"  #: generated more than max_future_s ahead of the receiver's clock
     STALE = "stale"  #: generated more than max_age_s before the receiver's clock
     REPLAY = "replay"  #: a copy of a message accepted within the window
+    RATE_LIMITED = "rate_limited"  #: past the cheap checks, but over the receiver's budget of
+    #: signature checks for this stream (a flood): refused unverified
+    BAD_SIGNATURE = "bad_signature"  #: the signature does not verify (or is not low-s)
 
 
 def _as_bytes(value: object) -> bytes | None:
@@ -113,6 +117,11 @@ class ReplayCache:
         while self._heap and self._heap[0][0] <= self._floor_ns:
             _, key = heapq.heappop(self._heap)
             self._keys.discard(key)
+
+    def seen(self, generation_time_ns: int, signature: bytes) -> bool:
+        """Whether `seen_or_add` would refuse it now (no change to the cache)."""
+        key = generation_time_ns.to_bytes(8, "big", signed=True) + signature
+        return generation_time_ns <= self._floor_ns or key in self._keys
 
     def seen_or_add(self, generation_time_ns: int, signature: bytes, now_ns: int) -> bool:
         """True (refuse) for a copy or a message at or below the floor; else remember it."""
@@ -213,18 +222,21 @@ class Verifier:
         sender: str,
         now_s: float,
         certificate: object = None,
+        budget: Callable[[], bool] | None = None,
     ) -> Rejection | None:
         """Why the message is refused (counted), or None if accepted (counted too).
 
         `sender` is the principal the message claims to come from (`vehicle_principal(id)` for a
         beacon's vehicle id; `COORDINATOR` for a command), `now_s` the receiver's clock on the
         same time base as the generation times, `certificate` the DER one the message carries,
-        if any. A non-finite `now_s` is the receiver's bug: a `ValueError`.
+        if any. `budget`, if given, is asked (and spent) right before each expensive check (a
+        signature, a new certificate); False refuses the message as `rate_limited`. A
+        non-finite `now_s` is the receiver's bug: a `ValueError`.
         """
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s!r}")
         reason = self._reason(signed, content, MessageKind(kind), sender, round(now_s * 1e9),
-                              certificate)  # fmt: skip
+                              certificate, budget)  # fmt: skip
         if reason is None:
             self.accepted += 1
         else:
@@ -257,6 +269,7 @@ class Verifier:
         sender: str,
         now_ns: int,
         certificate: object,
+        budget: Callable[[], bool] | None = None,
     ) -> Rejection | None:
         if signed is None:
             return Rejection.UNSIGNED
@@ -275,20 +288,28 @@ class Verifier:
             or time_ns is None
         ):
             return Rejection.MALFORMED
-        if certificate is not None and self.learn(certificate) != signer:
-            return Rejection.BAD_CERTIFICATE
+        if certificate is not None:
+            der = _as_bytes(certificate)
+            new = der is not None and digest_of_der(der) not in self._signers
+            if new and budget is not None and not budget():
+                return Rejection.RATE_LIMITED
+            if self.learn(certificate) != signer:
+                return Rejection.BAD_CERTIFICATE
         known = self._signers.get(signer)
         if known is None:
             return Rejection.UNKNOWN_SIGNER
-        clean = Signed(signer, time_ns, signature)
-        if not signature_valid(known.key, clean, data, kind=kind):
-            return Rejection.BAD_SIGNATURE
         if known.principal != sender:
             return Rejection.WRONG_SIGNER
         if time_ns - now_ns > self.max_future_ns:
             return Rejection.FUTURE
         if now_ns - time_ns > self.max_age_ns:
             return Rejection.STALE
+        if known.replays.seen(time_ns, signature):
+            return Rejection.REPLAY
+        if budget is not None and not budget():
+            return Rejection.RATE_LIMITED
+        if not signature_valid(known.key, Signed(signer, time_ns, signature), data, kind=kind):
+            return Rejection.BAD_SIGNATURE
         if known.replays.seen_or_add(time_ns, signature, now_ns):
             return Rejection.REPLAY
         return None
