@@ -395,7 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(set(args.ids)) != len(args.ids):
         parser.error("argument --id: a vehicle id is given twice")
     config = load_config(args.scenario)
-    trusts = {vid: Trust.load(args.keys, vehicle_principal(vid)) for vid in args.ids}
+    trusts = {
+        vid: Trust.load(args.keys, vehicle_principal(vid), config.v2x.security) for vid in args.ids
+    }
     rclpy.init(args=argv)
     use_sim_time = Parameter("use_sim_time", Parameter.Type.BOOL, True)
     cavs: list[CavNode] = []

@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(ros_arguments(ros_argv)[1:])
     config = load_config(args.scenario)
-    trust = Trust.load(args.keys, COORDINATOR)
+    trust = Trust.load(args.keys, COORDINATOR, config.v2x.security)
     rclpy.init(args=ros_argv)
     node = CoordinatorNode(
         Coordinator.for_config(config),

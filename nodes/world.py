@@ -537,7 +537,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.summary is not None:  # written at the end: its directory must be there now
         check_parent_dir(args.summary, "--summary")
     config = load_config(args.scenario)
-    trust = Trust.load(args.keys, WORLD)
+    trust = Trust.load(args.keys, WORLD, config.v2x.security)
     rclpy.init(args=ros_argv)
     node = WorldNode(
         config,

@@ -24,9 +24,8 @@ from typing import Any, Final, cast
 
 import numpy as np
 
+from platoon.comms.freshness import Freshness
 from platoon.security import (
-    MAX_AGE_S,
-    MAX_FUTURE_S,
     CertificateSchedule,
     Identity,
     MessageKind,
@@ -70,9 +69,7 @@ def _packer(type_text: str) -> Packer:
         fmt = struct.Struct(_SCALARS[type_text][0])
         return lambda value, out: out.append(fmt.pack(value))
     if type_text == "string" or type_text.startswith("string<"):
-        return lambda value, out: out.extend(
-            (_LENGTH.pack(len(b := str(value).encode())), b)
-        )
+        return lambda value, out: out.extend((_LENGTH.pack(len(b := str(value).encode())), b))
     if type_text.startswith("sequence<") or type_text.endswith("]"):
         inner = type_text[9:-1] if type_text.startswith("sequence<") else type_text.split("[")[0]
         inner = inner.split(",")[0]  # sequence<uint8, 10>
@@ -170,20 +167,19 @@ class Trust:
         cls,
         directory: str | Path | None,
         principal: str,
-        *,
-        max_future_s: float = MAX_FUTURE_S,
-        max_age_s: float = MAX_AGE_S,
+        freshness: Freshness | None = None,
     ) -> Trust:
         """The keys of `principal` in `directory` (`platoon keys`), with every certificate found
-        there known from the start; `directory` None: security off. A `SecurityError` (one
-        line) if the directory is not usable."""
+        there known from the start and the scenario's `freshness` window; `directory` None:
+        security off. A `SecurityError` (one line) if the directory is not usable."""
         if directory is None:
             return cls(None, None)
         identity = load_identity(directory, principal)
+        window = freshness or Freshness()
         verifier = Verifier(
             load_trust(directory),
-            max_future_s=max_future_s,
-            max_age_s=max_age_s,
+            max_future_s=window.max_future_s,
+            max_age_s=window.max_age_s,
             certificates=load_certificates(directory).values(),
         )
         return cls(identity, verifier)

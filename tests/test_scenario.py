@@ -16,15 +16,23 @@ from platoon.scenario.schema import (
     SPEC_DEGRADATION,
     SPEC_DEMAND,
     SPEC_PLATOONING,
+    SPEC_PLAUSIBILITY,
     SPEC_RADAR,
     SPEC_ROAD,
+    SPEC_SECURITY,
     SPEC_VEHICLE,
 )
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT = ROOT / "scenarios" / "default.yaml"
-V2X_SPECS = {"channel": SPEC_CHANNEL, "radar": SPEC_RADAR, "degradation": SPEC_DEGRADATION}
+V2X_SPECS = {
+    "channel": SPEC_CHANNEL,
+    "radar": SPEC_RADAR,
+    "degradation": SPEC_DEGRADATION,
+    "plausibility": SPEC_PLAUSIBILITY,
+    "security": SPEC_SECURITY,
+}
 
 # (field path, bad value): every field of every section, plus cross-field rules.
 BAD = [
@@ -246,14 +254,17 @@ def test_scenario_errors_are_usage_errors() -> None:
     assert str(err) == "demand.cav_share: must be >= 0 and <= 1, got 2"
 
 
-# ---- V2X: channel, radar, degradation (issue 9) ----------------------------------------------
+# ---- V2X: channel, radar, degradation (issue 9), plausibility (issue 10) --------------------
 def test_v2x_sections_default_to_a_perfect_link() -> None:
     from platoon.behaviour.degradation import Degradation
+    from platoon.behaviour.misbehaviour import Plausibility
     from platoon.comms import Channel, Radar
+    from platoon.comms.freshness import Freshness
     from platoon.engine import V2x
 
     v2x = load(DEFAULT).v2x
-    assert v2x == V2x(Channel(), Radar(), Degradation())
+    assert v2x == V2x(Channel(), Radar(), Degradation(), Plausibility(), Freshness())
+    assert v2x.plausibility.enabled  # the misbehaviour checks are on by default
     assert (v2x.channel, v2x.radar, v2x.degradation) == (Channel(), Radar(), Degradation())
     assert v2x.channel.perfect(0.1) and v2x.radar.perfect
     for path in sorted((ROOT / "scenarios").glob("*.yaml")):  # every file loads with them
@@ -262,7 +273,9 @@ def test_v2x_sections_default_to_a_perfect_link() -> None:
 
 def test_v2x_sections_are_read() -> None:
     from platoon.behaviour.degradation import Degradation
+    from platoon.behaviour.misbehaviour import Plausibility
     from platoon.comms import Channel, Radar
+    from platoon.comms.freshness import Freshness
     from platoon.scenario import parse
 
     doc = yaml.safe_load(DEFAULT.read_text())
@@ -278,10 +291,16 @@ def test_v2x_sections_are_read() -> None:
     }
     doc["radar"] = {"gap_noise_m": 0.3, "speed_noise_mps": 0.1}
     doc["degradation"] = {"fresh_s": 0.3, "recover_s": 2, "radar_time_gap_s": 1.5}
+    doc["plausibility"] = {"radar_position_tolerance_m": 0.3, "distrust_s": 5, "enabled": False}
     v2x = parse(doc).v2x
     assert v2x.channel == Channel(5.0, float("inf"), 0.1, 0.05, 0.2, 0.01, 0.5, 0.9)
     assert v2x.radar == Radar(gap_noise_m=0.3, speed_noise_mps=0.1)
     assert v2x.degradation == Degradation(fresh_s=0.3, recover_s=2.0, radar_time_gap_s=1.5)
+    assert v2x.plausibility == Plausibility(
+        radar_position_tolerance_m=0.3, distrust_s=5.0, enabled=False
+    )
+    doc["security"] = {"max_future_s": 0.1, "max_age_s": 1}
+    assert parse(doc).v2x.security == Freshness(0.1, 1.0)
     doc["channel"] = {"range_m": 300}  # a partial section: the rest are the defaults
     assert parse(doc).v2x.channel == Channel(range_m=300.0)
 
@@ -310,6 +329,10 @@ def test_v2x_sections_are_read() -> None:
         ("degradation", {"recover_s": 61}, "degradation.recover_s"),
         ("degradation", {"radar_time_gap_s": 0.05}, "degradation.radar_time_gap_s"),
         ("degradation", {"stale_s": 1}, "degradation.stale_s"),
+        ("plausibility", {"distrust_s": 0}, "plausibility.distrust_s"),
+        ("plausibility", {"clock_tolerance_s": 6}, "plausibility.clock_tolerance_s"),
+        ("plausibility", {"enabled": "yes"}, "plausibility.enabled"),
+        ("plausibility", {"tolerance_m": 1}, "plausibility.tolerance_m"),
     ],
 )
 def test_bad_v2x_values_name_the_field(section: str, values: object, field: str) -> None:
@@ -327,7 +350,8 @@ def test_v2x_bounds_are_inclusive_where_the_spec_says() -> None:
     edges = [("channel", {"loss": 1, "rate_hz": 10, "burst_exit": 1, "latency_s": 0}),
              ("channel", {"rate_hz": 1, "burst_enter": 1, "burst_loss": 0}),
              ("radar", {"gap_noise_m": 10, "speed_noise_mps": 0}),
-             ("degradation", {"fresh_s": 5, "recover_s": 0, "radar_time_gap_s": 0.1})]  # fmt: skip
+             ("degradation", {"fresh_s": 5, "recover_s": 0, "radar_time_gap_s": 0.1}),
+             ("plausibility", {"clock_tolerance_s": 5, "distrust_s": 3600})]  # fmt: skip
     for section, values in edges:
         got = getattr(parse(with_value((section,), values)).v2x, section)
         assert {k: getattr(got, k) for k in values} == values, (section, got)

@@ -5,6 +5,12 @@ channel, else the radar; the link mode) and `MotionPlanner.accel`, on arrays of 
 node and the embedded engine compute bit-identical motion from the same inputs. Lanes are the
 world's tactical layer (MOBIL in a corridor): the CAV takes its lane and any speed cap of that
 layer from its sensing.
+
+Before using them it judges the beacons of the vehicle ahead (`platoon.behaviour.misbehaviour`:
+physics, continuity, its radar, equivocation); a sender it distrusts counts as not heard, so it
+drives radar-only through the degradation ladder, says so in its beacons (`distrusted_id`) and
+keeps the detections for its node to report. Honest beacons never raise a suspicion, so an
+honest run is unchanged.
 """
 
 from __future__ import annotations
@@ -13,8 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from platoon.behaviour.degradation import Candidates, perceive, radar_model
+from platoon.behaviour.degradation import (
+    Candidates,
+    FloatArray,
+    IntArray,
+    perceive,
+    radar_model,
+)
 from platoon.behaviour.guard import FAR_SPACING_M
+from platoon.behaviour.misbehaviour import Detector, RadarFix, reach
 from platoon.behaviour.planner import FleetPlanner, integrate
 from platoon.comms.channel import Channel, V2vCounts
 from platoon.engine.config import V2x
@@ -62,6 +75,18 @@ class CavAgent:
     #: beacons received, by sender and step (the freshness window of them)
     held: dict[int, dict[int, Beacon]] = field(default_factory=dict)
     own_position_m: dict[int, float] = field(default_factory=dict)  #: by step, the window
+    #: lockstep: the radar's vehicle ahead by step, the window (a late beacon meets its step's)
+    radar_fixes: dict[int, RadarFix] = field(default_factory=dict)
+    distrusted_id: int = 0  #: the sender whose beacons it distrusts now (0: none), beaconed
+    detector: Detector = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.detector = Detector(self.v2x.plausibility, self.model, self.v2x.radar)
+
+    @property
+    def detections(self) -> list[tuple[int, int, str]]:
+        """(sender, step, suspicion) of each distrust begun, oldest first (bounded)."""
+        return self.detector.detections
 
     @classmethod
     def create(
@@ -86,9 +111,15 @@ class CavAgent:
         return self.v2x.degradation.window_steps(self.model.step_s)
 
     def receive(self, beacon: Beacon) -> None:
-        """Keep a beacon (of a vehicle this CAV may need; hellos are not states)."""
+        """Keep a beacon (of a vehicle this CAV may need; hellos are not states). A second,
+        different beacon of one sender for one step is an equivocation: the first is kept, the
+        sender distrusted from this CAV's current step (a claimed future step moves nothing)."""
         if beacon.seq > 0 and beacon.vehicle_id != self.vehicle_id:
-            self.held.setdefault(beacon.vehicle_id, {})[beacon.step] = beacon
+            by_step = self.held.setdefault(beacon.vehicle_id, {})
+            first = by_step.setdefault(beacon.step, beacon)
+            if first != beacon:
+                now = max(self.own_position_m, default=beacon.step)
+                self.detector.equivocation(beacon.vehicle_id, now)
 
     def holds(self, vehicle_id: int, step: int) -> bool:
         """Lockstep: the beacon of `vehicle_id` for `step` has arrived."""
@@ -207,6 +238,8 @@ class CavAgent:
         Lockstep: the channel decides among the held beacons of the window, in steps, as in
         the engine. Real time: the radio has already applied it; the one beacon given is fresh
         if at most `fresh_s` old on the clock, and the steps are this CAV's control ticks.
+        The beacons that have arrived are judged first (`_judge`); those of a distrusted sender
+        count as not heard, while the sender stays connected, so the ladder degrades.
         """
         v2x, dt, w = self.v2x, self.model.step_s, self.window_steps
         sender = sensing.ahead_id if sensing.ahead_connected else 0
@@ -237,6 +270,15 @@ class CavAgent:
         me = np.array([self.vehicle_id], np.int64)
         bad = channel.advance_burst(self.seed, me, step, np.array([self.burst_bits], np.int64))
         self.burst_bits = int(bad[0])
+        connected = sender > 0 and (realtime is not None or bool(cand.present[0, 0]))
+        upper: tuple[FloatArray, FloatArray] | None = None
+        if sender > 0:
+            self._judge(sensing, sender, step, channel, bad, cand, found, realtime is not None)
+            if self.detector.distrusts(sender, step):
+                cand.present[:] = False  # not heard: radar-only through the ladder
+            elif realtime is not None and step in found and sensing.valid:
+                upper = self._upper_at(sensing, spacing_m, found[step])
+        self.distrusted_id = self.detector.distrusted(step)
         p = perceive(
             channel,
             v2x.radar,
@@ -246,7 +288,7 @@ class CavAgent:
             dt,
             me,
             np.array([sender], np.int64),
-            np.array([sender > 0 and (realtime is not None or cand.present[0, 0])]),
+            np.array([connected]),
             cand,
             bad,
             np.array([int(self.link_mode)], np.int64),
@@ -257,6 +299,9 @@ class CavAgent:
             np.array([ahead_a]),
             np.array([self.link_sender], np.int64),
             np.array([self.link_since], np.int64),
+            -self.planner.min_accel_mps2,
+            None if upper is None else upper[0],
+            None if upper is None else upper[1],
         )
         self.link_sender, self.link_since = int(p.link_sender[0]), int(p.link_since[0])
         if self.link_mode < LinkMode.SAFE_STOP:
@@ -273,6 +318,53 @@ class CavAgent:
             float(p.ahead_accel_mps2[0]),
             bool(p.radar_control[0]),
         )
+
+    def _judge(
+        self,
+        sensing: Sensing,
+        sender: int,
+        step: int,
+        channel: Channel,
+        bad: IntArray,
+        cand: Candidates,
+        found: dict[int, Beacon],
+        realtime: bool,
+    ) -> None:
+        """Judge the beacons of `sender` that have arrived and were not judged yet, oldest
+        first, each against the radar's view of its own step (lockstep: kept for the window,
+        so a late beacon meets its step's reading) or of now (real time: the newest only)."""
+        fix = None
+        if sensing.valid and sensing.ahead_id == sender:
+            ahead_m = sensing.own_position_m + sensing.spacing_m
+            fix = RadarFix(sender, ahead_m, sensing.ahead_speed_mps, sensing.step, sensing.stamp_s)
+        if realtime:
+            if step in found:
+                self.detector.judge(found[step], step, fix, realtime=True)
+            return
+        if fix is not None:
+            self.radar_fixes[step] = fix
+        ages = np.arange(cand.present.shape[1], dtype=np.int64)
+        me, them = np.array([self.vehicle_id], np.int64), np.array([sender], np.int64)
+        arrived = cand.present[0] & channel.arrives(
+            self.seed, self.model.step_s, them, me, step - ages, cand.distance_m[0], bad, step
+        )
+        newest = self.detector.newest_step(sender)
+        for age in ages[::-1].tolist():
+            b = found.get(step - age)
+            if b is not None and arrived[age] and (newest is None or b.step > newest):
+                self.detector.judge(b, step, self.radar_fixes.get(b.step))
+
+    def _upper_at(
+        self, sensing: Sensing, spacing_m: float, beacon: Beacon
+    ) -> tuple[FloatArray, FloatArray]:
+        """Real time: the radar's upper bounds (spacing, speed ahead) carried from the sensing's
+        stamp to a newer beacon's at the class's highest acceleration (`perceive`'s cap)."""
+        radar, bounds = self.v2x.radar, self.detector.bounds
+        top_m = spacing_m + radar.gap_noise_m
+        top_mps = sensing.ahead_speed_mps + radar.speed_noise_mps
+        lead_s = max(beacon.stamp_s - sensing.stamp_s, 0.0)
+        ahead = reach(top_m, top_mps, lead_s, lead_s, bounds)
+        return np.array([ahead.position_hi_m]), np.array([ahead.speed_hi_mps])
 
     def stop_safely(self, radar_lost: bool) -> None:
         """Real time: the radar (the sensing) is lost: a safe stop; back: radar-only control,
@@ -304,6 +396,8 @@ class CavAgent:
                 del by_step[old]
         for old in [s for s in self.own_position_m if s <= oldest]:
             del self.own_position_m[old]
+        for old in [s for s in self.radar_fixes if s <= oldest]:
+            del self.radar_fixes[old]
 
     def beacon(self, step: int, stamp_s: float) -> Beacon:
         """The V2V beacon of the current state."""
@@ -321,4 +415,5 @@ class CavAgent:
             stamp_s=stamp_s,
             step=step,
             link_mode=self.link_mode,
+            distrusted_id=self.distrusted_id,
         )

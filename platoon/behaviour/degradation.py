@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from platoon.behaviour.guard import FAR_SPACING_M
 from platoon.behaviour.stability import stabilised
 from platoon.comms.channel import Channel
 from platoon.comms.radar import Radar
@@ -116,6 +117,9 @@ def perceive(
     ahead_accel_mps2: FloatArray,
     link_sender: IntArray | None = None,
     link_since: IntArray | None = None,
+    max_decel_mps2: float | None = None,
+    upper_spacing_m: FloatArray | None = None,
+    upper_speed_mps: FloatArray | None = None,
 ) -> Perception:
     """The newest beacon of the vehicle ahead that has arrived (fresh if within the window),
     else the radar's worst case; the COOPERATIVE <-> RADAR transitions (other modes are kept).
@@ -128,6 +132,23 @@ def perceive(
     Stale V2V data are conservative for the guard: the vehicle ahead never reverses, and from
     its state at step j it cannot stop before x_j + v_j^2 / (2 b), so using (x_j, v_j) as they
     are (not extrapolated) under-estimates the room it leaves.
+
+    The cap (a lie that passed `platoon.behaviour.misbehaviour` is harmless): the beacon's
+    spacing is at most the radar's upper bound S = reading + gap bound (`upper_spacing_m`, real
+    time: that bound carried to the beacon's time), and, given `max_decel_mps2` (B, the
+    guard's), the room the guard reads from it, s + v^2 / (2B) (`guard.safe_speed_mps`), at
+    most S + V^2 / (2B), V = speed reading + speed bound: the speed ahead is lowered to fit.
+    It never binds on an honest beacon, fresh or stale: the beacon of step j <= now is the
+    world's state then (lockstep), x_j <= x_now (no reversing) so s_j <= s_now <= S; and the
+    state now is reachable from step j braking at most at B (every type shares a_min), so
+    x_j + v_j^2 / (2B) <= x_now + v_now^2 / (2B) <= S + V^2 / (2B). A cap on the speed alone
+    (v <= V) would bind on honest stale beacons of a braking vehicle, whose speed then was
+    higher than now: conservative (less room assumed), but it would change honest lossy runs;
+    capping the room is exactly what the guard needs and changes no honest run. Without B (the
+    engine, whose beacons are the world's states) only the spacing cap applies; neither binds
+    in an honest run, so the engine and the CAVs stay bit-identical. A lie within the cap can
+    still claim up to the radar's noise band (2 x the bound) more than the truth: with a
+    perfect radar it gains nothing.
     """
     c = candidates
     n, width = c.present.shape
@@ -175,8 +196,21 @@ def perceive(
     rows = np.arange(n)
     pick = np.maximum(chosen, 0)
     worst_spacing, worst_speed = radar.worst_case(radar_spacing_m, radar_speed_mps)
-    spacing = np.where(fresh, c.position_m[rows, pick] - own_position_m, worst_spacing)
-    speed = np.where(fresh, c.speed_mps[rows, pick], worst_speed)
+    top_spacing, top_speed = _radar_upper(radar, radar_spacing_m, radar_speed_mps)
+    if upper_spacing_m is not None:
+        top_spacing = upper_spacing_m
+    if upper_speed_mps is not None:
+        top_speed = upper_speed_mps
+    v2v_spacing = np.minimum(c.position_m[rows, pick] - own_position_m, top_spacing)
+    v2v_speed = c.speed_mps[rows, pick]
+    if max_decel_mps2 is not None:
+        two_b = 2.0 * max_decel_mps2
+        room = top_spacing + top_speed * top_speed / two_b - v2v_spacing  # >= 0: v2v capped
+        with np.errstate(invalid="ignore"):
+            fits = np.sqrt(np.maximum(room * two_b, 0.0))
+        v2v_speed = np.where(v2v_speed * v2v_speed / two_b > room, fits, v2v_speed)
+    spacing = np.where(fresh, v2v_spacing, worst_spacing)
+    speed = np.where(fresh, v2v_speed, worst_speed)
     accel = np.where(fresh, c.accel_mps2[rows, pick], ahead_accel_mps2)
     return Perception(
         spacing,
@@ -191,3 +225,18 @@ def perceive(
         np.where(connected, sender_id, 0),
         since,
     )
+
+
+#: Slack on the cap so that rounding never makes it bind on the truth (1 um, 1 um/s).
+_CAP_SLACK = 1e-6
+
+
+def _radar_upper(
+    radar: Radar, spacing_m: FloatArray, ahead_speed_mps: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The largest spacing and speed ahead a reading allows (the truth is at most this; inf
+    where the radar sees nothing)."""
+    seen = spacing_m < FAR_SPACING_M
+    top_spacing = np.where(seen, spacing_m + (radar.gap_noise_m + _CAP_SLACK), np.inf)
+    top_speed = np.where(seen, ahead_speed_mps + (radar.speed_noise_mps + _CAP_SLACK), np.inf)
+    return top_spacing, top_speed

@@ -14,8 +14,10 @@ from types import MappingProxyType
 
 from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.behaviour.misbehaviour import Plausibility
 from platoon.behaviour.stability import stabilised
 from platoon.comms.channel import Channel
+from platoon.comms.freshness import Freshness
 from platoon.comms.radar import Radar
 from platoon.model.params import Model
 from platoon.road.corridor import END, START, Corridor, OdFlow
@@ -176,11 +178,14 @@ class Fleet:
 
 @dataclass(frozen=True)
 class V2x:
-    """The radio, the radar and the degradation ladder of every CAV (defaults: perfect)."""
+    """The radio, the radar, the degradation ladder and the misbehaviour checks of every CAV
+    (defaults: perfect; the checks on)."""
 
     channel: Channel = field(default_factory=Channel)
     radar: Radar = field(default_factory=Radar)
     degradation: Degradation = field(default_factory=Degradation)
+    plausibility: Plausibility = field(default_factory=Plausibility)
+    security: Freshness = field(default_factory=Freshness)  #: signed messages' window
 
 
 @dataclass(frozen=True)

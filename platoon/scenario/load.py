@@ -15,7 +15,9 @@ from typing import Any
 
 from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.behaviour.misbehaviour import Plausibility
 from platoon.comms.channel import Channel
+from platoon.comms.freshness import Freshness
 from platoon.comms.radar import Radar
 from platoon.engine.config import (
     PAPER_CONFIGURATIONS,
@@ -116,12 +118,17 @@ def parse(raw: Any) -> SimConfig:
 
 
 def _v2x(raw: Mapping[Any, Any], step_s: float) -> V2x:
-    """The channel, radar and degradation sections."""
+    """The channel, radar, degradation and plausibility sections."""
     channel = Channel(**s.section(raw.get("channel"), "channel", s.SPEC_CHANNEL))
     degradation = Degradation(
         **s.section(raw.get("degradation"), "degradation", s.SPEC_DEGRADATION)
     )
-    return V2x(channel, Radar(**s.section(raw.get("radar"), "radar", s.SPEC_RADAR)), degradation)
+    plausibility = Plausibility(
+        **s.section(raw.get("plausibility"), "plausibility", s.SPEC_PLAUSIBILITY)
+    )
+    radar = Radar(**s.section(raw.get("radar"), "radar", s.SPEC_RADAR))
+    security = Freshness(**s.section(raw.get("security"), "security", s.SPEC_SECURITY))
+    return V2x(channel, radar, degradation, plausibility, security)
 
 
 def load(path: str | Path) -> SimConfig:

@@ -18,7 +18,9 @@ from platoon.behaviour.controller import CONTROLLERS
 from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneChange
+from platoon.behaviour.misbehaviour import Plausibility
 from platoon.comms.channel import Channel
+from platoon.comms.freshness import MAX_AGE_S, MAX_FUTURE_S
 from platoon.comms.radar import Radar
 from platoon.engine.config import LanePolicy
 from platoon.errors import ScenarioError
@@ -219,7 +221,7 @@ _R = Road()
 _C = Controller()
 _P = Platooning()
 _LC = LaneChange()
-_CH, _RA, _DG = Channel(), Radar(), Degradation()
+_CH, _RA, _DG, _PL = Channel(), Radar(), Degradation(), Plausibility()
 
 SPEC_TOP: dict[str, Spec] = {
     "seed": Num(1, lo=0, hi=2**32 - 1, integer=True),
@@ -327,7 +329,7 @@ SPEC_LANE_CHANGE: dict[str, Spec] = {
     "merging": named(_LC.merging, MERGE_MODELS),
 }
 
-# ---- V2X: the radio, the radar, degradation (platoon.comms, platoon.behaviour.degradation) -----
+# ---- V2X: the radio, the radar, degradation, plausibility (platoon.comms, platoon.behaviour) ---
 SPEC_CHANNEL: dict[str, Spec] = {
     "rate_hz": Num(_CH.rate_hz, lo=1.0, hi=10.0),
     "range_m": Num(_CH.range_m, lo=0.0, above=True, finite=False),
@@ -347,6 +349,22 @@ SPEC_DEGRADATION: dict[str, Spec] = {
     "recover_s": Num(_DG.recover_s, lo=0.0, hi=60.0),
     "radar_time_gap_s": Num(_DG.radar_time_gap_s, lo=0.1, hi=5.0),
 }
+SPEC_PLAUSIBILITY: dict[str, Spec] = {  # platoon.behaviour.misbehaviour
+    "position_tolerance_m": Num(_PL.position_tolerance_m, lo=0.0, hi=100.0),
+    "speed_tolerance_mps": Num(_PL.speed_tolerance_mps, lo=0.0, hi=50.0),
+    "accel_tolerance_mps2": Num(_PL.accel_tolerance_mps2, lo=0.0, hi=20.0),
+    "max_speed_margin_mps": Num(_PL.max_speed_margin_mps, lo=0.0, hi=50.0),
+    "radar_position_tolerance_m": Num(_PL.radar_position_tolerance_m, lo=0.0, hi=100.0),
+    "radar_speed_tolerance_mps": Num(_PL.radar_speed_tolerance_mps, lo=0.0, hi=50.0),
+    "clock_tolerance_s": Num(_PL.clock_tolerance_s, lo=0.0, hi=5.0),
+    "distrust_s": Num(_PL.distrust_s, lo=0.0, hi=3600.0, above=True),
+    "enabled": Flag(_PL.enabled),
+}
+
+SPEC_SECURITY: dict[str, Spec] = {  # platoon.comms.freshness
+    "max_future_s": Num(MAX_FUTURE_S, lo=0.0, hi=3600.0),
+    "max_age_s": Num(MAX_AGE_S, lo=0.0, hi=3600.0, above=True),
+}
 
 #: The top-level keys of each form (a corridor file has `corridor` or `demand.od`).
 SHARED_SECTIONS = (
@@ -364,6 +382,8 @@ SHARED_SECTIONS = (
     "channel",
     "radar",
     "degradation",
+    "plausibility",
+    "security",
 )
 SINGLE_LANE_SECTIONS = SHARED_SECTIONS
 CORRIDOR_SECTIONS = (*SHARED_SECTIONS, "corridor", "lane_change")

@@ -10,6 +10,7 @@ Why: any process on the DDS domain can speak for any vehicle (issue 10); the nod
 carries authority and count what they refuse (`Verifier.counts()` -> summary.json).
 """
 
+from platoon.comms.freshness import MAX_AGE_S, MAX_FUTURE_S
 from platoon.security.keys import (
     COORDINATOR,
     WORLD,
@@ -25,7 +26,7 @@ from platoon.security.keys import (
     vehicle_principal,
 )
 from platoon.security.signing import CertificateSchedule, MessageKind, Signed, sign
-from platoon.security.verify import MAX_AGE_S, MAX_FUTURE_S, Rejection, ReplayCache, Verifier
+from platoon.security.verify import Rejection, ReplayCache, Verifier
 
 __all__ = [
     "COORDINATOR",

@@ -23,6 +23,7 @@ from cryptography import x509
 from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 
+from platoon.comms.freshness import MAX_AGE_S, MAX_FUTURE_S
 from platoon.errors import SecurityError
 from platoon.security.keys import (
     DIGEST_BYTES,
@@ -33,8 +34,6 @@ from platoon.security.keys import (
 )
 from platoon.security.signing import SIGNATURE_BYTES, MessageKind, Signed, signature_valid
 
-MAX_FUTURE_S: Final = 0.040  #: RS_BSP_168: generation time at most this far ahead, s
-MAX_AGE_S: Final = 2.0  #: RS_BSP_168 (CAM): generation time at most this old, s
 MAX_REPLAY_ENTRIES_PER_SIGNER: Final = 1024  #: 500 messages/s of one signer over 2.04 s
 MAX_CERTIFICATE_BYTES: Final = 4096  #: ours are about 500 bytes
 
