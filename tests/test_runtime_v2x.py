@@ -81,11 +81,18 @@ def test_two_lossy_lockstep_runs_record_the_same_content(
     args = ["run", HIL, "--mode", "lockstep", "--v2v-loss", "0.9", "--out", str(tmp_path)]
     again = run_dir_of(platoon([*args, "--keys", str(keys), "--no-render"]).stdout)
 
-    def content(run: Path) -> list[tuple[str, bytes]]:
-        return sorted((topic, raw) for topic, _, _, raw in messages(run, signed=True))
+    def content(run: Path) -> set[tuple[str, bytes]]:
+        """The distinct messages of the run's steps: a hello (seq 0, sent once before the
+        run, whenever the node is up) and a transport's re-delivery are not the run's."""
+        return {
+            (topic, raw)
+            for topic, _, msg, raw in messages(run, signed=True)
+            if not (topic.endswith("/beacon") and msg.seq == 0)
+        }
 
     first, second = content(lossy_lockstep), content(again)
-    assert len(first) > 3_000 and first == second
+    only = sorted({(topic, len(raw)) for topic, raw in first ^ second})  # say what differs
+    assert len(first) > 3_000 and first == second, only[:20]
     beacons = [m for topic, _, m, _ in messages(again, "/vehicle_") if topic.endswith("/beacon")]
     assert beacons and all(any(m.signature.value) for m in beacons)  # every one signed
 
