@@ -218,8 +218,8 @@ class Trust:
         """Why `msg` is refused (counted), or None: accepted (or security off). `sender` is
         the principal the message claims, `now_s` the receiver's clock on the signer's time
         base. A `latched` message (a vehicle's parameters, sent once) is checked for who
-        signed it and replays, not for its age. `budget` guards the signature check (see
-        `Verifier.check`). Never raises on what the message holds."""
+        signed it and for being older than the last one, not for its age. `budget` guards the
+        signature check (see `Verifier.check`). Never raises on what the message holds."""
         if self.verifier is None:
             return None
         signed, certificate = signed_of(msg)
@@ -228,8 +228,6 @@ class Trust:
             content = content_bytes(msg)
         except (TypeError, ValueError, OverflowError, struct.error, AttributeError):
             content = None  # the verifier counts it malformed
-        if latched and signed is not None and abs(signed.generation_time_ns) < 2**62:
-            now_s = signed.generation_time_ns / 1e9
         return self.verifier.check(
             signed,
             cast("bytes", content),
@@ -238,6 +236,7 @@ class Trust:
             now_s=now_s,
             certificate=certificate,
             budget=budget,
+            latched=latched,
         )
 
     def counts(self) -> dict[str, int]:

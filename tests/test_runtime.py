@@ -330,6 +330,13 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
             node.create_subscription(V2VBeacon, topic, lambda _: None, BEACONS.profile(), raw=True)
         executor = rclpy.executors.SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        # Replay waits for its subscribers (the CAV); the CAV's first beacons must also find
+        # this probe, so wait until the probe has matched the CAV's beacon publisher.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not node.count_publishers(BEACONS.topic_for(vid)):
+            executor.spin_once(timeout_sec=0.1)
+        for _ in range(10):
+            executor.spin_once(timeout_sec=0.1)
         replay = subprocess.Popen(
             [
                 sys.executable,
@@ -338,7 +345,7 @@ def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(
                 "replay",
                 str(lockstep_run),
                 "--rate",
-                "10",  # as fast as possible would outrun the beacons' keep-last history
+                "5",  # as fast as possible would outrun the beacons' keep-last history
                 "--topics",
                 f"/vehicle_{vid}/sensing",
                 f"/vehicle_{vid}/command",

@@ -282,6 +282,35 @@ def test_each_rejection_reason_is_produced_and_counted(keys: SimpleNamespace) ->
     assert v.accepted == 3 and v.rejected == 17
 
 
+def test_a_latched_message_that_arrives_late_is_accepted_and_an_older_one_refused(
+    keys: SimpleNamespace,
+) -> None:
+    """A CAV's parameters are published once at start and re-delivered to whoever discovers
+    the topic later, after that CAV's beacons have flowed for seconds: neither its age nor the
+    beacons' replay floor refuse it (the failure that kept a CAV out of a real-time run); a
+    re-delivery is accepted, an older copy is a replay."""
+    v4 = keys.ids[vehicle_principal(4)]
+    v = verifier(keys)
+    params = MessageKind.VEHICLE_PARAMS
+
+    def check(signed: Signed, content: bytes, now_s: float, **kw: Any) -> Any:
+        return v.check(signed, content, kind=kw.pop("kind", BEACON), sender=v4.name,
+                       now_s=now_s, **kw)  # fmt: skip
+
+    first = sign(v4, b"params", T0_S, kind=params)
+    for i in range(1, 60):  # 6 s of beacons: the replay floor passes T0_S
+        now = T0_S + 0.1 * i
+        assert check(sign(v4, b"b%d" % i, now, kind=BEACON), b"b%d" % i, now) is None
+    assert check(sign(v4, b"late", T0_S, kind=BEACON), b"late", T0_S + 6) == "stale"
+    assert check(first, b"params", T0_S + 6, kind=params, latched=True) is None
+    assert check(first, b"params", T0_S + 7, kind=params, latched=True) is None  # re-delivered
+    newer = sign(v4, b"params2", T0_S + 3, kind=params)
+    assert check(newer, b"params2", T0_S + 7, kind=params, latched=True) is None
+    assert check(first, b"params", T0_S + 8, kind=params, latched=True) == "replay"
+    assert check(newer, b"forged", T0_S + 8, kind=params, latched=True) == "bad_signature"
+    assert check(newer, b"params2", T0_S + 8, kind=BEACON, latched=True) == "bad_signature"
+
+
 def test_the_windows_are_parameters(keys: SimpleNamespace) -> None:
     identity = keys.ids[WORLD]
     v = verifier(keys, max_future_s=0.0, max_age_s=300.0)  # e.g. +-5 min for other messages

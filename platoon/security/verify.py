@@ -137,14 +137,16 @@ class ReplayCache:
 
 
 class _Signer:
-    """A learned certificate: whose it is, its key, and that signer's replay cache."""
+    """A learned certificate: whose it is, its key, that signer's replay cache, and the time of
+    its latest latched message of each kind."""
 
-    __slots__ = ("key", "principal", "replays")
+    __slots__ = ("key", "latched_ns", "principal", "replays")
 
     def __init__(self, principal: str, key: ec.EllipticCurvePublicKey, replays: ReplayCache):
         self.principal = principal
         self.key = key
         self.replays = replays
+        self.latched_ns: dict[MessageKind, int] = {}  #: latest latched generation time by kind
 
 
 class Verifier:
@@ -222,6 +224,7 @@ class Verifier:
         now_s: float,
         certificate: object = None,
         budget: Callable[[], bool] | None = None,
+        latched: bool = False,
     ) -> Rejection | None:
         """Why the message is refused (counted), or None if accepted (counted too).
 
@@ -231,11 +234,17 @@ class Verifier:
         if any. `budget`, if given, is asked (and spent) right before each expensive check (a
         signature, a new certificate); False refuses the message as `rate_limited`. A
         non-finite `now_s` is the receiver's bug: a `ValueError`.
+
+        A `latched` message (sent once, re-delivered to late joiners: a vehicle's parameters) is
+        checked for who signed it, not for its age, and against its own replay rule: refused
+        only if older than the latest latched message of its kind from that signer. Its
+        re-delivery is accepted (it says the same again), and it never meets the age-based
+        replay cache, whose floor has long passed it when it arrives after the signer's beacons.
         """
         if not math.isfinite(now_s):
             raise ValueError(f"now_s must be finite, got {now_s!r}")
         reason = self._reason(signed, content, MessageKind(kind), sender, round(now_s * 1e9),
-                              certificate, budget)  # fmt: skip
+                              certificate, budget, latched)  # fmt: skip
         if reason is None:
             self.accepted += 1
         else:
@@ -269,6 +278,7 @@ class Verifier:
         now_ns: int,
         certificate: object,
         budget: Callable[[], bool] | None = None,
+        latched: bool = False,
     ) -> Rejection | None:
         if signed is None:
             return Rejection.UNSIGNED
@@ -299,6 +309,8 @@ class Verifier:
             return Rejection.UNKNOWN_SIGNER
         if known.principal != sender:
             return Rejection.WRONG_SIGNER
+        if latched:
+            return self._latched_reason(known, signed, time_ns, signature, data, kind, budget)
         if time_ns - now_ns > self.max_future_ns:
             return Rejection.FUTURE
         if now_ns - time_ns > self.max_age_ns:
@@ -311,6 +323,27 @@ class Verifier:
             return Rejection.BAD_SIGNATURE
         if known.replays.seen_or_add(time_ns, signature, now_ns):
             return Rejection.REPLAY
+        return None
+
+    def _latched_reason(
+        self,
+        known: _Signer,
+        signed: Signed,
+        time_ns: int,
+        signature: bytes,
+        data: bytes,
+        kind: MessageKind,
+        budget: Callable[[], bool] | None,
+    ) -> Rejection | None:
+        """The checks of a latched message after its signer's (see `check`)."""
+        if time_ns < known.latched_ns.get(kind, -(2**63)):
+            return Rejection.REPLAY
+        if budget is not None and not budget():
+            return Rejection.RATE_LIMITED
+        genuine = Signed(signed.signer, time_ns, signature)
+        if not signature_valid(known.key, genuine, data, kind=kind):
+            return Rejection.BAD_SIGNATURE
+        known.latched_ns[kind] = time_ns
         return None
 
     # ---- counts ----------------------------------------------------------------------------
