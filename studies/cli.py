@@ -4,13 +4,15 @@ market-penetration sweep), and `platoon study check` (`studies.check`).
     platoon study table3|table4 [--quick] [--seeds N] [--first-seed K] [--out DIR]
                                 [--scenario PATH] [--workers N] [--merge-with DIR]
                                 [--penetrations 0,50,100] [--drag both|off|on] [--no-progress]
+                                [--scheduler ADDRESS]
     platoon study check [--scenario S] [--samples E:1 none:2] [--cav-share 0.5] [--duration-s D]
 
 A study runs a corridor scenario (`scenarios/corridor_study.yaml`, or `corridor_quick.yaml` for
-`--quick`) once per (case, seed) (`studies.runner`), prints its Markdown and writes its tables,
-runs and figures (`studies.outputs`). `check` exits 0 when every measure agrees (to
---tolerance, relative) and no run had a collision or a takeover, 1 otherwise; both exit 2 on bad
-input, with one line `platoon: error: ...`.
+`--quick`) once per (case, seed) (`studies.runner`), in local processes or (`--scheduler`) on a
+Dask distributed cluster with the same results, prints its Markdown and writes its tables, runs
+and figures (`studies.outputs`). `check` exits 0 when every measure agrees (to --tolerance,
+relative) and no run had a collision or a takeover, 1 otherwise; both exit 2 on bad input, with
+one line `platoon: error: ...`.
 """
 
 from __future__ import annotations
@@ -89,6 +91,10 @@ def build_parser(prog: str = "platoon study") -> argparse.ArgumentParser:
     p.add_argument("--scenario", type=Path, help="corridor scenario (default corridor_study.yaml,"
                    " corridor_quick.yaml with --quick)")  # fmt: skip
     p.add_argument("--workers", type=_positive, help="worker processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on the Dask distributed cluster at ADDRESS (tcp://HOST:PORT), whose "
+                   "workers run this commit with this requirements.txt (default: local "
+                   "processes)")  # fmt: skip
     p.add_argument(
         "--penetrations",
         type=_penetrations,
@@ -125,6 +131,8 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
             raise UsageError(f"scenario {scenario}: {exc}") from None
         if args.penetrations is not None and args.study != "table4":
             raise UsageError("--penetrations: only for table4")
+        if args.scheduler is not None and args.workers is not None:
+            raise UsageError("--workers: not with --scheduler (the cluster's workers run it)")
         default_seeds = SEEDS_TABLE3 if args.study == "table3" else SEEDS_TABLE4
         n_seeds = args.seeds or (QUICK_SEEDS if args.quick else default_seeds)
         seeds = tuple(range(args.first_seed, args.first_seed + n_seeds))
@@ -145,7 +153,13 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
         progress = not args.no_progress
         if args.study == "table3":
             study = configuration_study(
-                scenario, seeds, drag, workers=args.workers, progress=progress, base=base
+                scenario,
+                seeds,
+                drag,
+                workers=args.workers,
+                progress=progress,
+                base=base,
+                scheduler=args.scheduler,
             )
         else:
             pens = args.penetrations or (
@@ -160,6 +174,7 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
                 workers=args.workers,
                 progress=progress,
                 base=base,
+                scheduler=args.scheduler,
             )
         if earlier is not None:
             try:
