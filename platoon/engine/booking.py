@@ -3,17 +3,20 @@ collisions, the result, and the CAVs' reported end-of-step states."""
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from platoon.behaviour.planner import FleetPlanner
 from platoon.engine.config import SimConfig
-from platoon.model.fuel import engine_power_kw, fuel_rate_lps, platoon_drag_ratio
-from platoon.model.params import Model
+from platoon.model.dynamics import grade_resistance_n
+from platoon.model.jit import compiled
+from platoon.model.params import AIR_DENSITY_KG_M3, GRAVITY_MPS2, KMH_PER_MPS, Fuel, Model
 from platoon.road.corridor import Corridor
 from platoon.road.traffic import Columns, Neighbours
 
@@ -138,6 +141,7 @@ class BookingMixin:
         tuple[int, int, int, int, float, float, float, float, float, float, float, float, bool]
     ]
     _trajectory_chunks: list[NDArray[np.void]]
+    _fuel_table: FloatArray  #: `_vt_cpfm`'s constants, a row per vehicle type
 
     @property
     def time_s(self) -> float:
@@ -157,49 +161,33 @@ class BookingMixin:
     ) -> tuple[FloatArray, FloatArray]:
         """Fuel rate without and with the platoon drag reduction (models.md s4). The reduction
         changes only the fuel booked, not the motion, so one run gives both of a study's drag
-        switches; `fuel_l` books the one the switch selects."""
+        switches; `fuel_l` books the one the switch selects. Kernels with the arithmetic of
+        `fuel.engine_power_kw` and `fuel.fuel_rate_lps` (each vehicle with its own type's
+        parameters): `_vt_cpfm`; for the members, `_drag_inputs`, numpy's power (that of
+        `fuel.platoon_drag_ratio`, not the C library's), `_vt_cpfm_drag`."""
         m, s = self.model, self._v
-        rate = self._fuel_rate(v, a, None, s["group"])
+        planners = self.planner.planners
+        if len(self._fuel_table) != len(planners):
+            self._fuel_table = np.array([_vt_cpfm_row(p.model, m.fuel) for p in planners])
+        group = s["group"]
+        rate = np.empty(v.size)
+        compiled(_vt_cpfm)(group, self._fuel_table, v, a, rate)
         rate_drag = rate
         if not (m.fuel.drag_reduction or self.config.book_both_fuels):
             return rate, rate
         if self.platoon_lanes and v.size:
-            pid = s["platoon_id"]
-            same_front = (nb.leader >= 0) & (pid > 0) & (pid == pid[np.maximum(nb.leader, 0)])
-            if same_front.any():
-                same_rear = np.concatenate(([False], same_front[:-1]))
-                rear_gap = np.concatenate(([np.inf], nb.gap_m[:-1]))
-                cut = np.flatnonzero(same_front | same_rear)  # only members' fuel changes
-                drag = platoon_drag_ratio(
-                    nb.gap_m[cut],
-                    same_front[cut],
-                    rear_gap[cut],
-                    same_rear[cut],
-                    m.vehicle.length_m,
-                )
-                rate_drag = rate.copy()
-                rate_drag[cut] = self._fuel_rate(v[cut], a[cut], drag, s["group"][cut])
-        return (rate_drag if m.fuel.drag_reduction else rate), rate_drag
-
-    def _fuel_rate(
-        self, v: FloatArray, a: FloatArray, drag: FloatArray | None, group: IntArray
-    ) -> FloatArray:
-        """VT-CPFM (eqs 15-17) of each vehicle with its own type's vehicle parameters."""
-        fuel, road = self.model.fuel, self.model.road
-        planners = self.planner.planners
-        ratio: FloatArray | float = 1.0 if drag is None else drag
-        if len(planners) == 1:
-            return fuel_rate_lps(
-                engine_power_kw(v, a, planners[0].model.vehicle, road, ratio), fuel
+            cut, x = np.empty(v.size, np.int64), np.empty((2, v.size))
+            has = np.empty((2, v.size), bool)
+            k = compiled(_drag_inputs)(
+                nb.leader, s["platoon_id"], nb.gap_m, m.vehicle.length_m, cut, x, has
             )
-        out = np.empty(v.size)
-        for g, planner in enumerate(planners):
-            idx = np.flatnonzero(group == g)
-            if idx.size:
-                r = 1.0 if drag is None else drag[idx]
-                power = engine_power_kw(v[idx], a[idx], planner.model.vehicle, road, r)
-                out[idx] = fuel_rate_lps(power, fuel)
-        return out
+            if k:  # only members' fuel changes
+                power = np.stack((x[0, :k] ** -0.727, x[1, :k] ** -2.74))
+                rate_drag = rate.copy()
+                compiled(_vt_cpfm_drag)(
+                    group, self._fuel_table, v, a, cut[:k], power, has[:, :k], rate_drag
+                )
+        return (rate_drag if m.fuel.drag_reduction else rate), rate_drag
 
     def result(self) -> Result:
         """What has been produced so far."""
@@ -265,22 +253,16 @@ class BookingMixin:
         """Bumper contact between consecutive vehicles of a lane (ramp lanes included), and any
         front past the end of an acceleration lane; each contact counts once when it begins."""
         s = self._v
-        x, lane, length = s["position_m"], s["lane"], s["length_m"]
-        n = x.size
+        n = s["position_m"].size
         if n == 0:
             return
-        has = np.zeros(n, bool)
-        has[:-1] = lane[1:] == lane[:-1]
-        gap = np.full(n, np.inf)
-        gap[:-1] = x[1:] - length[1:] - x[:-1]
-        gap = np.where(has, gap, np.inf)
-        if has.any():
-            self.min_gap_m = min(self.min_gap_m, float(gap.min()))
-        contact = gap <= 0.0
-        if self.corridor.on_ramps:
-            ramp = lane < 0
-            contact |= ramp & (x >= self._ramp_end[np.maximum(-lane - 1, 0)])
-        self.collisions += int(np.count_nonzero(contact & ~s["in_contact"]))
+        contact = np.empty(n, bool)
+        min_gap, paired, new = compiled(_contacts)(
+            s["position_m"], s["lane"], s["length_m"], self._ramp_end, s["in_contact"], contact
+        )
+        if paired:
+            self.min_gap_m = min(self.min_gap_m, min_gap)
+        self.collisions += new
         s["in_contact"] = contact
 
     def _record(
@@ -304,3 +286,109 @@ class BookingMixin:
         chunk["spacing_error_m"] = error
         chunk["fuel_rate_lps"] = rate
         self._trajectory_chunks.append(chunk)
+
+
+def _vt_cpfm_row(model: Model, fuel: Fuel) -> list[float]:
+    """One vehicle type's constants of `_vt_cpfm`, each as `fuel.engine_power_kw` computes it
+    (Python floats, left to right; drag ratio 1)."""
+    veh, road = model.vehicle, model.road
+    cos_theta = 1.0 / math.sqrt(1.0 + road.grade**2)
+    return [
+        0.5
+        * AIR_DENSITY_KG_M3
+        * veh.drag_coefficient
+        * 1.0
+        * road.altitude_factor
+        * veh.frontal_area_m2,
+        veh.mass_kg * GRAVITY_MPS2 * cos_theta * road.rolling_c0,
+        veh.rolling_c1_h_per_km,
+        veh.rolling_c2,
+        grade_resistance_n(veh, road),
+        veh.rotating_mass_factor * veh.mass_kg,
+        1000.0 * veh.driveline_efficiency,
+        fuel.alpha0_lps,
+        fuel.alpha1_lps_per_kw,
+        fuel.alpha2_lps_per_kw2,
+        KMH_PER_MPS,
+        0.5 * AIR_DENSITY_KG_M3 * veh.drag_coefficient,  # with a drag ratio: then C_h, A_f
+        road.altitude_factor,
+        veh.frontal_area_m2,
+    ]
+
+
+def _vt_cpfm(group: Any, table: Any, v: Any, a: Any, out: Any) -> None:
+    """VT-CPFM-1 of each vehicle (eqs 15-17 corrected): P = F_e v / (1000 eta_d) with
+    F_e = R_g + R_r + 1.04 m a + R_a, then alpha0 + alpha1 P + alpha2 P^2 (alpha0 for P < 0)."""
+    for q in range(len(v)):
+        k = table[group[q]]
+        vq = v[q]
+        rolling = k[1] * (k[2] * (vq * k[10]) + k[3]) / 1000.0
+        power = (k[4] + rolling + k[5] * a[q] + k[0] * vq * vq) * vq / k[6]
+        p = power if power > 0.0 or power != power else 0.0
+        out[q] = k[7] + k[8] * p + k[9] * p * p
+
+
+def _drag_inputs(
+    leader: Any, pid: Any, gap: Any, length_m: float, cut: Any, x: Any, has: Any
+) -> int:
+    """The platoon members with a member ahead or behind (`cut`), and the arguments of
+    `fuel.follower_drag_ratio` and `rear_drag_ratio` (x = gap / L, at least 0.25; 1 / L
+    where that neighbour is absent); returns how many."""
+    k = 0
+    behind = False  # the vehicle behind (the previous entry) has this one as platoon leader
+    for q in range(len(pid)):
+        lead = leader[q]
+        front = lead >= 0 and pid[q] > 0 and pid[q] == pid[max(lead, 0)]
+        if front or behind:
+            cut[k], has[0, k], has[1, k] = q, front, behind
+            xf = (gap[q] if front else 1.0) / length_m
+            xr = (gap[q - 1] if behind else 1.0) / length_m
+            x[0, k] = xf if xf > 0.25 or xf != xf else 0.25
+            x[1, k] = xr if xr > 0.25 or xr != xr else 0.25
+            k += 1
+        behind = front
+    return k
+
+
+def _vt_cpfm_drag(
+    group: Any, table: Any, v: Any, a: Any, cut: Any, power: Any, has: Any, out: Any
+) -> None:
+    """`_vt_cpfm` of the members `cut` with their drag ratio (`fuel.platoon_drag_ratio` from
+    the powers x^-0.727 and x^-2.74): C_d scaled by r_f r_r, into `out`."""
+    for r in range(len(cut)):
+        q = cut[r]
+        k = table[group[q]]
+        front = 1.0 - 0.2175 * power[0, r] if has[0, r] else 1.0
+        rear = 1.0 - 0.03 * power[1, r]
+        rear = 0.6 if rear < 0.6 else rear  # np.maximum(0.6, r)
+        ratio = front * (rear if has[1, r] else 1.0)
+        vq = v[q]
+        rolling = k[1] * (k[2] * (vq * k[10]) + k[3]) / 1000.0
+        aero = k[11] * ratio * k[12] * k[13] * vq * vq
+        power_kw = (k[4] + rolling + k[5] * a[q] + aero) * vq / k[6]
+        p = power_kw if power_kw > 0.0 or power_kw != power_kw else 0.0
+        out[q] = k[7] + k[8] * p + k[9] * p * p
+
+
+def _contacts(
+    x: Any, lane: Any, length: Any, ramp_end: Any, in_contact: Any, contact: Any
+) -> tuple[float, bool, int]:
+    """Contacts (bumper gap <= 0 to the next vehicle of the lane, or past the end of an
+    acceleration lane) into `contact`; returns the smallest bumper gap, whether any two
+    vehicles share a lane, and how many contacts are new."""
+    n = len(x)
+    min_gap, paired, new = math.inf, False, 0
+    for q in range(n):
+        gap = math.inf
+        if q + 1 < n and lane[q + 1] == lane[q]:
+            gap = x[q + 1] - length[q + 1] - x[q]
+            paired = True
+        if gap < min_gap or gap != gap:  # np.min: nan wins
+            min_gap = gap
+        hit = gap <= 0.0
+        if lane[q] < 0 and len(ramp_end) > 0 and x[q] >= ramp_end[-lane[q] - 1]:
+            hit = True
+        contact[q] = hit
+        if hit and not in_contact[q]:
+            new += 1
+    return min_gap, paired, new

@@ -109,7 +109,7 @@ class EntryMixin:
             ahead_v = float(s["speed_mps"][lane_rear])
             speed = min(
                 speed,
-                float(self._van_aerde.speed_mps(spacing)),
+                self._van_aerde.speed_at(spacing),
                 self._can_stop_from_mps(k, ahead_v, room),
             )
         return speed if speed > 0.0 else None
@@ -125,8 +125,8 @@ class EntryMixin:
             k = q0[0]
             options: dict[int, tuple[float, float]] = {}  # lane -> (speed, room)
             for lane in free:
-                lo, hi = np.searchsorted(lanes, [lane, lane + 1])
-                rear = int(lo) if hi > lo else -1
+                lo, hi = int(lanes.searchsorted(lane)), int(lanes.searchsorted(lane + 1))
+                rear = lo if hi > lo else -1
                 speed = self._entry_speed_mps(k, rear, 0.0, self.model.road.free_speed_mps, np.inf)
                 if speed is not None:
                     room = float(self._v["position_m"][rear]) if rear >= 0 else np.inf
@@ -142,11 +142,11 @@ class EntryMixin:
             if not q:
                 continue
             lane = c.on_ramp_lane(r)
-            lo, hi = np.searchsorted(lanes, [lane, lane + 1])
+            lo, hi = int(lanes.searchsorted(lane)), int(lanes.searchsorted(lane + 1))
             x0 = float(self._ramp_start[r])
             speed = self._entry_speed_mps(
                 q[0],
-                int(lo) if hi > lo else -1,
+                lo if hi > lo else -1,
                 x0,
                 ramp.entry_speed_mps,
                 float(self._ramp_end[r]),

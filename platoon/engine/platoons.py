@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from platoon.behaviour.formation import FormationState, update_formation
 from platoon.behaviour.guard import FAR_SPACING_M
@@ -12,6 +13,8 @@ from platoon.model.params import Model
 from platoon.road.corridor import Corridor
 from platoon.road.traffic import Columns, Neighbours
 from platoon.types import LinkMode, VehicleClass
+
+_CAV, _COOPERATIVE = int(VehicleClass.CAV), int(LinkMode.COOPERATIVE)  # (enum lookups cost)
 
 
 class FormationMixin:
@@ -23,6 +26,7 @@ class FormationMixin:
     planner: FleetPlanner
     platoon_lanes: tuple[int, ...]
     _next_platoon_id: int
+    _platoon_sizes: NDArray[np.int64] | None  #: `FormationState.sizes`, kept across steps
     _v: Columns
 
     @property
@@ -37,42 +41,44 @@ class FormationMixin:
             return
         s, m = self._v, self.model
         lane, x, v = s["lane"], s["position_m"], s["speed_mps"]
-        link = self.corridor.link_of(x) if self.config.policy.per_link else None
+        per_link = self.config.policy.per_link
         uniform = len(self.planner.planners) == 1
         for ln in self.platoon_lanes:
-            lo, hi = (int(b) for b in np.searchsorted(lane, [ln, ln + 1]))
+            lo, hi = int(lane.searchsorted(ln)), int(lane.searchsorted(ln + 1))
             if hi == lo:
                 continue
-            # Front first, as contiguous copies (numpy is slow on reversed views), written back.
+            # Front first: reversed views, so the rules update the table in place.
             front = slice(hi - 1, lo - 1 if lo > 0 else None, -1)
             k = hi - lo
             ahead = np.arange(k, dtype=np.int64) - 1
-            spacing = nb.spacing_m[front].copy()  # FAR_SPACING_M, own speed where none ahead
-            ahead_v = nb.ahead_speed_mps[front].copy()
-            speed = v[front].copy()
-            if link is not None:
-                li = link[front]
+            spacing = nb.spacing_m[front]  # FAR_SPACING_M, own speed where none ahead
+            ahead_v = nb.ahead_speed_mps[front]
+            speed = v[front]
+            if per_link:  # the links of this lane's vehicles only
+                li = self.corridor.link_of(x[lo:hi])[::-1]
                 cut = np.flatnonzero(li[1:] != li[:-1]) + 1
-                ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
+                if cut.size:
+                    spacing, ahead_v = spacing.copy(), ahead_v.copy()
+                    ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
             state = FormationState(
-                s["role"][front].copy(),
-                s["platoon_id"][front].copy(),
-                s["join_since_s"][front].copy(),
-                s["retry_at_s"][front].copy(),
+                s["role"][front],
+                s["platoon_id"][front],
+                s["join_since_s"][front],
+                s["retry_at_s"][front],
                 self._next_platoon_id,
+                self._platoon_sizes,
             )
             update_formation(
                 state,
                 now,
-                s["vehicle_class"][front] == VehicleClass.CAV,
+                s["vehicle_class"][front] == _CAV,
                 ahead,
                 spacing,
                 speed,
                 ahead_v,
                 m,
                 None if uniform else self.planner.time_gap_s(s["group"][front]),
-                s["link_mode"][front] == LinkMode.COOPERATIVE,
+                s["link_mode"][front] == _COOPERATIVE,
+                compiled=True,
             )
-            s["role"][front], s["platoon_id"][front] = state.role, state.platoon_id
-            s["join_since_s"][front], s["retry_at_s"][front] = state.join_since_s, state.retry_at_s
-            self._next_platoon_id = state.next_platoon_id
+            self._next_platoon_id, self._platoon_sizes = state.next_platoon_id, state.sizes

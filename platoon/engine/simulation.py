@@ -16,8 +16,10 @@ nodes do in lockstep):
 4. the planner for everyone, `integrate`, fuel and delay;
 5. vehicles past their destination leave; collisions are detected lane by lane.
 
-State is the vehicle table of `platoon.road.traffic` (columns sorted by (lane, position));
-Python loops run only over the vehicles that enter, change lanes, or change platoon roles.
+State is the vehicle table of `platoon.road.traffic` (columns sorted by (lane, position)).
+The per-vehicle rules are compiled kernels (`platoon.model.jit`: the planner, what each vehicle
+sees ahead, MOBIL, merging, formation, fuel, collisions), a pass over the table each instead of
+a hundred numpy calls; Python loops run only over the vehicles that enter or leave.
 """
 
 from __future__ import annotations
@@ -45,12 +47,14 @@ from platoon.model.fuel import (
 )
 from platoon.model.params import Model
 from platoon.road.demand import Arrivals, draw_arrivals
-from platoon.road.traffic import Columns, Neighbours, neighbours
+from platoon.road.traffic import Columns, Neighbours, is_sorted, neighbours, sorted_order
 from platoon.types import LinkMode, Role, VehicleClass, controlled_mask
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
+
+_JOINING, _SAFE_STOP = int(Role.JOINING), int(LinkMode.SAFE_STOP)  # (enum lookups cost per step)
 
 
 def planned_cav_ids(config: SimConfig) -> list[int]:
@@ -115,10 +119,10 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         self.notes: list[str] = [] if why is None else [f"every vehicle: {why}"]
         self.corridor = config.corridor
         self.fleet = config.fleet
-        self.planner = FleetPlanner([self.model])
+        self.planner = FleetPlanner([self.model], compiled=True)
         #: the same motion model over MOBIL's horizon, for the lane-change accelerations
         self._horizon_model = replace(self.model, step_s=config.lane_change.horizon_s)
-        self.horizon_planner = FleetPlanner([self._horizon_model])
+        self.horizon_planner = FleetPlanner([self._horizon_model], compiled=True)
         self._groups: dict[Overrides, int] = {Overrides(): 0}
         self.brake_mps2 = -self.planner.min_accel_mps2
         self.platoon_lanes = policy.platooning_lanes(self.corridor.lanes)
@@ -131,6 +135,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         self.missed_exits = 0
         self._vehicle_updates = 0
         self._next_platoon_id = 1
+        self._platoon_sizes: NDArray[np.int64] | None = None
         self._ramp_start = self.corridor.ramp_start_m
         self._ramp_end = self.corridor.ramp_end_m
         self._dest_x = self.corridor.destination_position_m
@@ -156,6 +161,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         self._incident_vehicle: dict[int, int] = {}
         self._trips: list[TripRow] = []
         self._trajectory_chunks: list[NDArray[np.void]] = []
+        self._fuel_table = np.zeros((0, 0))
         self._init_v2v()
 
     # ---- state access -------------------------------------------------------------------------
@@ -312,7 +318,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         perceive (V2V or radar) and degraded ones by the radar-only law."""
         s, m = self._v, self.model
         role, group = s["role"], s["group"]
-        cap = np.where(role == Role.JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
+        cap = np.where(role == _JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
         cap = np.minimum(cap, s["seek_cap_mps"])
         spacing, ahead_v, ahead_a = nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2
         controlled, hold = controlled_mask(role), nb.hold_speed_mps
@@ -327,7 +333,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
                 group, controlled = group.copy(), controlled.copy()
                 group[radar] = [self.radar_group(g) for g in group[radar].tolist()]
                 controlled[radar] = True
-        stopping = np.flatnonzero(s["link_mode"] >= LinkMode.SAFE_STOP)
+        stopping = np.flatnonzero(s["link_mode"] >= _SAFE_STOP)
         if stopping.size:  # a safe stop, or the platform's watchdog: brake to a stop
             hold = np.full(role.size, np.inf) if hold is None else hold.copy()
             hold[stopping] = 0.0
@@ -364,7 +370,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
                 s["group"], accel_mps2, s["actuator_mps2"], s["pending_mps2"]
             )
             s["actuator_mps2"] = accel_mps2
-        x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt)
+        x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt, compiled=True)
         if reported:
             before = s["link_mode"].copy()
             apply_reported(
@@ -471,9 +477,6 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         """Order by (lane, position): a vehicle's leader is then the next entry of its lane.
         Most steps nobody entered, changed lanes or overtook, and the check is all they cost."""
         lane, x = self._v["lane"], self._v["position_m"]
-        if lane.size < 2:
+        if lane.size < 2 or is_sorted(lane, x):
             return
-        d_lane = lane[1:] - lane[:-1]
-        if np.all((d_lane > 0) | ((d_lane == 0) & (x[1:] >= x[:-1]))):
-            return
-        self._take(np.lexsort((x, lane)))
+        self._take(sorted_order(lane, x))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,12 +19,15 @@ from platoon.behaviour.degradation import Candidates, Perception, perceive, rada
 from platoon.behaviour.planner import FleetPlanner
 from platoon.comms.channel import V2vCounts
 from platoon.engine.config import SimConfig
+from platoon.model.jit import compiled
 from platoon.model.params import Model
 from platoon.road.traffic import Columns, Neighbours
 from platoon.types import LinkMode, VehicleClass
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+_CAV = int(VehicleClass.CAV)  # (enum lookups cost per step)
 
 
 @dataclass(frozen=True)
@@ -77,14 +81,14 @@ class V2vMixin:
     ) -> None:
         """The CAVs' states at the end of the step, as their beacons carry them."""
         s = self._v
-        cav = np.flatnonzero(s["vehicle_class"] == VehicleClass.CAV)
-        ids = s["vehicle_id"][cav]
-        order = np.argsort(ids, kind="stable")
-        rows = cav[order]
+        n = s["vehicle_id"].size
+        ids, states = np.empty(n, np.int64), np.empty((3, n))
+        m = compiled(_by_id)(
+            s["vehicle_class"], s["vehicle_id"], position_m, speed_mps, accel, _CAV, ids, states
+        )
+        states = states[:, :m]
         self._beaconed.append(
-            _Beaconed(
-                self.step_index + 1, ids[order], position_m[rows], speed_mps[rows], accel[rows]
-            )
+            _Beaconed(self.step_index + 1, ids[:m], states[0], states[1], states[2])
         )
 
     def _candidates(self, receiver_id: IntArray, sender_id: IntArray) -> Candidates:
@@ -117,7 +121,12 @@ class V2vMixin:
         latest = self._beaconed[-1] if self._beaconed else None
         if latest is None or latest.step != self.step_index:
             return np.zeros(ids.size, bool)
-        return np.isin(sender, latest.vehicle_id) & (sender > 0)
+        beaconed = latest.vehicle_id  # sorted: a search, not np.isin's sort
+        if beaconed.size == 0:
+            return np.zeros(ids.size, bool)
+        found = beaconed[np.minimum(np.searchsorted(beaconed, sender), beaconed.size - 1)]
+        connected: NDArray[np.bool_] = (found == sender) & (sender > 0)
+        return connected
 
     def _sender_ids(self, nb: Neighbours) -> IntArray:
         """The id of each vehicle's vehicle ahead (0: none, a lane's end, or a yield target)."""
@@ -129,15 +138,30 @@ class V2vMixin:
         """Every CAV's perception this step (rows of the table), its link state updated and the
         radio booked; None if there is no CAV."""
         s, cfg = self._v, self.config
-        rows = np.flatnonzero(s["vehicle_class"] == VehicleClass.CAV)
-        if rows.size == 0 or not self.models_links:
+        if not self.models_links:
+            return None
+        if self._perfect_v2v:  # every beacon arrives at once: the inputs are the truth
+            latest = self._beaconed[-1] if self._beaconed else None
+            live = latest is not None and latest.step == self.step_index
+            sent = compiled(_perfect_books)(
+                s["vehicle_class"],
+                nb.leader,
+                nb.yields_to,
+                s["vehicle_id"],
+                latest.vehicle_id if live and latest is not None else np.zeros(0, np.int64),
+                s["link_mode"],
+                _CAV,
+                self._mode_steps,
+            )
+            if sent:  # `V2vCounts.add` of `sent` beacons of age 0, without its np.unique
+                self.v2v.sent += sent
+                self.v2v.delivered += sent
+                self.v2v.age_steps[0] = self.v2v.age_steps.get(0, 0) + sent
+            return None
+        rows = np.flatnonzero(s["vehicle_class"] == _CAV)
+        if rows.size == 0:
             return None
         v2x, dt, step = cfg.v2x, self.model.step_s, self.step_index
-        if self._perfect_v2v:  # every beacon arrives at once: the inputs are the truth
-            sent = int(self.connected_ahead(nb)[rows].sum())
-            self.v2v.add(sent, sent, np.zeros(sent, np.int64))
-            self._mode_steps += np.bincount(s["link_mode"][rows], minlength=len(LinkMode))
-            return None
         receiver = s["vehicle_id"][rows]
         sender = self._sender_ids(nb)[rows]
         bad = v2x.channel.advance_burst(cfg.seed, receiver, step, s["burst_bits"][rows])
@@ -224,3 +248,52 @@ class V2vMixin:
                 for mode in LinkMode
             }
         return books
+
+
+def _perfect_books(
+    cls: Any,
+    leader: Any,
+    yields_to: Any,
+    ids: Any,
+    beaconed: Any,
+    link_mode: Any,
+    cav: int,
+    mode_steps: Any,
+) -> int:
+    """The perfect channel's books of one step: each CAV's link mode counted in `mode_steps`;
+    returns the beacons sent, one per CAV whose vehicle ahead (`connected_ahead`) beaconed
+    this step (`beaconed`: those CAVs' ids, sorted; empty if none did)."""
+    top = 0
+    for q in range(len(ids)):
+        top = max(top, ids[q])
+    live = np.zeros(top + 1, np.bool_)  # by id: beaconed this step
+    for j in range(len(beaconed)):
+        if 0 < beaconed[j] <= top:
+            live[beaconed[j]] = True
+    sent = 0
+    for q in range(len(cls)):
+        if cls[q] != cav:
+            continue
+        mode_steps[link_mode[q]] += 1
+        if leader[q] >= 0 and yields_to[q] < 0 and live[ids[leader[q]]]:
+            sent += 1
+    return sent
+
+
+def _by_id(cls: Any, vid: Any, x: Any, v: Any, a: Any, cav: int, ids: Any, states: Any) -> int:
+    """The CAVs' ids and (position, speed, accel), in id order (ids are unique: the order of a
+    stable argsort), by a pass over the id range; returns how many."""
+    top = 0
+    for q in range(len(vid)):
+        top = max(top, vid[q])
+    row = np.full(top + 1, -1, np.int64)
+    for q in range(len(vid)):
+        if cls[q] == cav:
+            row[vid[q]] = q
+    m = 0
+    for i in range(top + 1):
+        q = row[i]
+        if q >= 0:
+            ids[m], states[0, m], states[1, m], states[2, m] = i, x[q], v[q], a[q]
+            m += 1
+    return m

@@ -7,6 +7,7 @@ c1 + c3 v_f - s and then subtracts the wrong term); a_collision is a deceleratio
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,19 @@ class VanAerde:
         a = b * b - 4.0 * c3 * (s * vf - c1 * vf - c2)
         v = 2.0 * (s * vf - c1 * vf - c2) / (b + np.sqrt(np.maximum(a, 0.0)))
         return np.clip(v, 0.0, vf)
+
+    def speed_at(self, spacing_m: float) -> float:
+        """`speed_mps` of one spacing in Python floats: the same operations in the same order
+        (and np.maximum's and np.clip's choices), without numpy's cost per call (the engine's
+        entry asks for every lane at every step)."""
+        s = spacing_m
+        vf, c1, c2, c3 = self.free_speed_mps, self.c1_m, self.c2_m2ps, self.c3_s
+        b = s + c3 * vf - c1
+        a = b * b - 4.0 * c3 * (s * vf - c1 * vf - c2)
+        den = b + math.sqrt(a if a > 0.0 or a != a else 0.0)
+        num = 2.0 * (s * vf - c1 * vf - c2)
+        v = num / den if den != 0.0 else num * math.copysign(math.inf, den)
+        return 0.0 if v < 0.0 else (vf if v > vf else v)
 
 
 def kinematic_decel_mps2(

@@ -17,12 +17,20 @@ with probability = the market penetration (`platoon.road.demand`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+
+def _frozen(array: FloatArray) -> FloatArray:
+    """`array`, read-only: a cached geometry array is shared by every caller."""
+    array.flags.writeable = False
+    return array
+
 
 START = "start"  #: origin name of the corridor's upstream end
 END = "end"  #: destination name of the corridor's downstream end
@@ -89,16 +97,16 @@ class Corridor:
         if len({r.link for r in self.off_ramps}) != len(self.off_ramps):
             raise ValueError("off_ramps: at most one per link")
 
-    # ---- geometry -----------------------------------------------------------------------------
-    @property
+    # ---- geometry (computed once: the engine reads it at every step; read-only) -------------
+    @cached_property
     def link_ends_m(self) -> FloatArray:
         """Downstream end of each link, m from the corridor start."""
-        return np.cumsum(np.asarray(self.link_lengths_m, dtype=np.float64))
+        return _frozen(np.cumsum(np.asarray(self.link_lengths_m, dtype=np.float64)))
 
-    @property
+    @cached_property
     def link_starts_m(self) -> FloatArray:
         """Upstream end of each link."""
-        return self.link_ends_m - np.asarray(self.link_lengths_m, dtype=np.float64)
+        return _frozen(self.link_ends_m - np.asarray(self.link_lengths_m, dtype=np.float64))
 
     @property
     def length_m(self) -> float:
@@ -115,16 +123,17 @@ class Corridor:
         """Lane number of on-ramp `index` (-1, -2, ...)."""
         return -(index + 1)
 
-    @property
+    @cached_property
     def ramp_start_m(self) -> FloatArray:
         """Start of each on-ramp's acceleration lane (its link's start)."""
         starts = self.link_starts_m
-        return np.array([starts[r.link] for r in self.on_ramps], dtype=np.float64)
+        return _frozen(np.array([starts[r.link] for r in self.on_ramps], dtype=np.float64))
 
-    @property
+    @cached_property
     def ramp_end_m(self) -> FloatArray:
         """End of each on-ramp's acceleration lane: entering vehicles must have merged by here."""
-        return self.ramp_start_m + np.array([r.length_m for r in self.on_ramps], dtype=np.float64)
+        lengths = np.array([r.length_m for r in self.on_ramps], dtype=np.float64)
+        return _frozen(self.ramp_start_m + lengths)
 
     # ---- origins and destinations -------------------------------------------------------------
     @property
@@ -137,11 +146,12 @@ class Corridor:
         """Destination names; a vehicle's destination is an index into this (last = END)."""
         return (*(r.name for r in self.off_ramps), END)
 
-    @property
+    @cached_property
     def destination_position_m(self) -> FloatArray:
         """Where each destination is reached: the diverge (its link's end) or the corridor end."""
         ends = self.link_ends_m
-        return np.array([*(ends[r.link] for r in self.off_ramps), self.length_m], dtype=np.float64)
+        at = [*(ends[r.link] for r in self.off_ramps), self.length_m]
+        return _frozen(np.array(at, dtype=np.float64))
 
     def origin_position_m(self, origin: int) -> float:
         """Where an origin's vehicles enter: 0, or the start of the acceleration lane."""

@@ -1,17 +1,21 @@
 """The vehicles on the road as columns sorted by (lane, position), and what each sees ahead.
 
-A vehicle's leader is the next entry of its lane, so every per-step operation is vectorised.
+A vehicle's leader is the next entry of its lane, so what each vehicle sees ahead is one pass over
+the table (a compiled kernel, `platoon.model.jit`).
 The engine owns the columns; lane-change and merging models read them and change lanes in them.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from platoon.behaviour.guard import FAR_SPACING_M
+from platoon.model.jit import compiled
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -44,34 +48,101 @@ def neighbours(s: Columns, ramp_end_m: FloatArray) -> Neighbours:
     """Each vehicle's leader in its lane; the end of an acceleration lane is a stopped obstacle
     for the first vehicle on it (it must merge or wait there)."""
     x = np.asarray(s["position_m"], dtype=np.float64)
-    v = np.asarray(s["speed_mps"], dtype=np.float64)
-    a = np.asarray(s["accel_mps2"], dtype=np.float64)
-    lane = np.asarray(s["lane"], dtype=np.int64)
     n = x.size
-    if n == 0:
-        empty = np.zeros(0)
-        return Neighbours(np.zeros(0, np.int64), empty, empty, empty, empty, np.zeros(0, np.int64))
-    # The next entry is the leader, except for the last vehicle of each lane (shifted slices
-    # and a few writes at the lane ends: the same values as a masked choice, without its cost).
-    last = np.append(np.flatnonzero(lane[1:] != lane[:-1]), n - 1)
-    leader = np.arange(1, n + 1, dtype=np.int64)
-    leader[last] = -1
-    spacing = np.empty(n)
-    spacing[:-1] = x[1:] - x[:-1]
-    spacing[last] = FAR_SPACING_M
-    ahead_v = np.empty(n)
-    ahead_v[:-1] = v[1:]
-    ahead_v[last] = v[last]
-    ahead_a = np.empty(n)
-    ahead_a[:-1] = a[1:]
-    ahead_a[last] = 0.0
-    gap = np.empty(n)
-    length = np.asarray(s["length_m"], dtype=np.float64)
-    gap[:-1] = x[1:] - length[1:] - x[:-1]
-    gap[last] = np.inf
-    wall = last[lane[last] < 0]  # the first vehicle of an acceleration lane: its end
-    if wall.size:
-        spacing[wall] = ramp_end_m[-lane[wall] - 1] - x[wall]
-        ahead_v[wall] = 0.0
-        ahead_a[wall] = 0.0
-    return Neighbours(leader, spacing, ahead_v, ahead_a, gap, np.full(n, -1, np.int64))
+    leader, yields_to = np.empty(n, np.int64), np.full(n, -1, np.int64)
+    spacing, ahead_v, ahead_a, gap = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    compiled(_ahead)(
+        x,
+        np.asarray(s["speed_mps"], dtype=np.float64),
+        np.asarray(s["accel_mps2"], dtype=np.float64),
+        np.asarray(s["length_m"], dtype=np.float64),
+        np.asarray(s["lane"], dtype=np.int64),
+        np.asarray(ramp_end_m, dtype=np.float64),
+        FAR_SPACING_M,
+        leader,
+        spacing,
+        ahead_v,
+        ahead_a,
+        gap,
+    )
+    return Neighbours(leader, spacing, ahead_v, ahead_a, gap, yields_to)
+
+
+def _ahead(
+    x: Any,
+    v: Any,
+    a: Any,
+    length: Any,
+    lane: Any,
+    ramp_end: Any,
+    far: float,
+    leader: Any,
+    spacing: Any,
+    ahead_v: Any,
+    ahead_a: Any,
+    gap: Any,
+) -> None:
+    """The next entry of the lane is the leader (front to front spacing, bumper gap); the last
+    of a lane has none (FAR_SPACING_M, its own speed, no acceleration, an infinite gap), unless
+    it is on an acceleration lane, whose end it sees as a stopped obstacle."""
+    n = len(x)
+    for q in range(n):
+        if q + 1 < n and lane[q + 1] == lane[q]:
+            leader[q] = q + 1
+            spacing[q] = x[q + 1] - x[q]
+            ahead_v[q], ahead_a[q] = v[q + 1], a[q + 1]
+            gap[q] = x[q + 1] - length[q + 1] - x[q]
+        elif lane[q] < 0:  # the first vehicle of an acceleration lane: its end
+            leader[q], gap[q] = -1, math.inf
+            spacing[q] = ramp_end[-lane[q] - 1] - x[q]
+            ahead_v[q], ahead_a[q] = 0.0, 0.0
+        else:
+            leader[q], spacing[q], ahead_v[q], ahead_a[q], gap[q] = -1, far, v[q], 0.0, math.inf
+
+
+def is_sorted(lane: IntArray, position_m: FloatArray) -> bool:
+    """The table is in (lane, position) order (ties in position keep their order)."""
+    return bool(compiled(_in_order)(lane, position_m))
+
+
+def _in_order(lane: Any, x: Any) -> bool:
+    for q in range(len(x) - 1):
+        if not (lane[q + 1] > lane[q] or (lane[q + 1] == lane[q] and x[q + 1] >= x[q])):
+            return False
+    return True
+
+
+def sorted_order(lane: IntArray, position_m: FloatArray) -> IntArray:
+    """np.lexsort((position_m, lane)), the permutation into (lane, position) order, for a table
+    that is nearly in order (a few vehicles entered, changed lanes or overtook): a stable
+    insertion sort, linear in the rows and the entries they pass; past a budget of passes
+    (a table far from order) numpy's lexsort."""
+    order = np.empty(lane.size, np.int64)
+    if compiled(_insertion_order)(lane, position_m, 16 * lane.size + 64, order):
+        return order
+    return np.lexsort((position_m, lane))
+
+
+def _insertion_order(lane: Any, x: Any, budget: int, order: Any) -> bool:
+    """Stable insertion sort of the rows by (lane, position) into `order`: an entry moves past
+    the ones strictly after it only, so equal keys keep their order (as lexsort's). False if
+    more than `budget` moves would be needed."""
+    n = len(x)
+    for i in range(n):
+        order[i] = i
+    moves = 0
+    for i in range(1, n):
+        t = order[i]
+        j = i
+        while j > 0:
+            p = order[j - 1]
+            if lane[p] > lane[t] or (lane[p] == lane[t] and x[p] > x[t]):
+                order[j] = p
+                j -= 1
+                moves += 1
+            else:
+                break
+        order[j] = t
+        if moves > budget:
+            return False
+    return True
