@@ -350,7 +350,7 @@ class CavNode(Node):
         if sensing.fallback:
             self._publish_beacon(self.agent.adopt(sensing, now_s))
             return
-        self.agent.spawn(sensing)
+        self.agent.odometry(sensing, now_s)
         if sensing.valid and sensing.ahead_connected:  # a beacon of anything else is refused
             self._listen_to(sensing.ahead_id)
         self.radio.tick(self.agent.seq)

@@ -405,7 +405,7 @@ class WorldNode(Node):
         self, view: Neighbours, snap: WorldSnapshot, reported: dict[int, ReportedState]
     ) -> None:
         collisions = self.sim.collisions
-        finish(self.sim, view, reported)
+        finish(self.sim, view, reported, plant=self.mode is Mode.REALTIME)
         told, self._changes_told = self._changes_told, len(self.sim.link_changes)
         for kind, vid, detail in step_events(self.sim, snap, collisions, told):
             self._event(kind, vid, detail)

@@ -9,12 +9,18 @@ the wall clock.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from platoon.agents.radio import RealtimeRadio
 from platoon.agents.watchdog import Verdict, Watchdog, discontinuity
+from platoon.behaviour.guard import platform_accel_mps2, safe_speed_mps
+from platoon.behaviour.planner import integrate
 from platoon.comms.channel import Channel
 from platoon.engine.booking import ReportedState
+from platoon.model.dynamics import min_accel_mps2
 from platoon.model.params import Model
 from platoon.types import Beacon, Role
 
@@ -234,3 +240,42 @@ def test_a_bad_spell_of_the_burst_chain_drops_everything() -> None:
     for k in range(2, 8):
         r.tick(k + 1)
         assert not r.receive(beacon(100.0, 20.0, k * DT, step=k, seq=k, vehicle_id=1), 1.0, 80.0)
+
+
+# ---- the platform: a real-time CAV's command through the guard ---------------------------------
+B_MPS2 = -min_accel_mps2(MODEL.vehicle, MODEL.road)
+S_J, LENGTH_M = MODEL.road.jam_spacing_m, MODEL.vehicle.length_m
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(0.0, 40.0),  # follower speed
+    st.floats(0.0, 40.0),  # leader speed
+    st.floats(0.0, 150.0),  # extra room over what full braking needs
+    st.lists(st.tuples(st.floats(-50.0, 50.0), st.floats(-1.0, 1.0)), min_size=1, max_size=300),
+)
+def test_no_command_through_the_platform_makes_a_collision(
+    v_f: float, v_l: float, extra_m: float, steps: list[tuple[float, float]]
+) -> None:
+    """Whatever a CAV's controller commands (a lie, a stale beacon, a flood's), step after
+    step, while the vehicle ahead does anything within [-B, +3] m/s^2: from a state where full
+    braking keeps the guard, the platform's acceleration keeps it and nobody touches."""
+    need_m = v_f * DT + v_f * v_f / (2 * B_MPS2) - v_l * v_l / (2 * B_MPS2)
+    x_f, x_l = 0.0, S_J + max(need_m, 0.0) + extra_m + 0.1
+    for command, lead in steps:
+        v_safe = float(safe_speed_mps(v_f, x_l - x_f, v_l, B_MPS2, S_J, DT))
+        assert v_safe >= max(v_f - B_MPS2 * DT, 0.0) - 1e-9  # the guard's invariant
+        a_f = float(platform_accel_mps2(command, v_f, x_l - x_f, v_l, B_MPS2, S_J, DT))
+        assert -B_MPS2 - 1e-12 <= a_f <= max(command, -B_MPS2) + 1e-12
+        a_l = -B_MPS2 if lead < 0 else 3.0 * lead  # the leader brakes fully or does anything
+        (xf,), (vf,), _ = integrate(np.array([x_f]), np.array([v_f]), np.array([a_f]), DT)
+        (xl,), (vl,), _ = integrate(np.array([x_l]), np.array([v_l]), np.array([a_l]), DT)
+        x_f, v_f, x_l, v_l = float(xf), float(vf), float(xl), float(vl)
+        assert x_l - x_f - LENGTH_M >= S_J - LENGTH_M - 1e-9  # the jam gap, never less
+
+
+def test_the_platform_passes_a_safe_command_and_brakes_an_unsafe_one() -> None:
+    far = float(platform_accel_mps2(1.5, 20.0, 500.0, 20.0, B_MPS2, S_J, DT))
+    near = float(platform_accel_mps2(1.5, 20.0, S_J + 20.0, 0.0, B_MPS2, S_J, DT))
+    assert far == 1.5  # nothing to fear: the command as given
+    assert near == -B_MPS2  # 20 m/s, 20 m from a stopped car: full braking, whatever it asked

@@ -374,14 +374,20 @@ class CavAgent:
         elif not radar_lost and self.link_mode is LinkMode.SAFE_STOP:
             self.link_mode, self.fresh_since = LinkMode.RADAR, -1
 
+    def odometry(self, sensing: Sensing, now_s: float) -> None:
+        """Real time: the vehicle's own position and speed are the platform's (the world moves
+        the vehicle: `Simulation.finish_step`'s `plant`), carried at its speed to `now_s`."""
+        self.spawn(sensing)
+        ahead_s = max(now_s - sensing.stamp_s, 0.0)
+        self.position_m = sensing.own_position_m + sensing.own_speed_mps * ahead_s
+        self.speed_mps = sensing.own_speed_mps
+
     def adopt(self, sensing: Sensing, now_s: float) -> Beacon:
         """The platform's watchdog drives: take its state (continuous, never a jump), carried
         at its speed to `now_s` on this vehicle's clock, and beacon it, so the world can hand
         control back; the drivetrain starts from rest."""
-        self.spawn(sensing)
-        ahead_s = max(now_s - sensing.stamp_s, 0.0)
-        self.position_m = sensing.own_position_m + sensing.own_speed_mps * ahead_s
-        self.speed_mps, self.accel_mps2 = sensing.own_speed_mps, 0.0
+        self.odometry(sensing, now_s)
+        self.accel_mps2 = 0.0
         self.actuator_mps2, self.pending_mps2 = 0.0, (0.0,) * len(self.pending_mps2)
         self.link_mode, self.fresh_since = LinkMode.RADAR, -1
         self.lane = sensing.own_lane

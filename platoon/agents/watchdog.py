@@ -7,6 +7,9 @@ state of it; nothing is extrapolated blind, and a vehicle never jumps. The contr
 vehicle back only through a hand-back: it adopts the state the world's sensing gives it
 (`Sensing.fallback`), and once its beacons continue that state the world records a HANDBACK and
 follows them again. A controller silent for `takeover_s` is replaced by the driver (TAKEOVER).
+Between those, the world follows a controller's commands (its beacons' accelerations) through
+the guard on the true state (`Simulation.finish_step`'s `plant`), so a stale, late or forged
+command can slow a vehicle but never move it into a collision.
 """
 
 from __future__ import annotations

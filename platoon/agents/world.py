@@ -100,10 +100,15 @@ def sensings(
     return out
 
 
-def finish(sim: Simulation, view: Neighbours, reported: Mapping[int, ReportedState]) -> None:
+def finish(
+    sim: Simulation,
+    view: Neighbours,
+    reported: Mapping[int, ReportedState],
+    plant: bool = False,
+) -> None:
     """The world's end of a step: plan every vehicle (the reported ones are overwritten by
-    what their CAVs report), move everyone."""
-    sim.finish_step(view, sim.plan(view), reported)
+    what their CAVs report or, with `plant`, moved by their commands), move everyone."""
+    sim.finish_step(view, sim.plan(view), reported, plant)
 
 
 def step_events(

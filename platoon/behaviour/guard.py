@@ -43,6 +43,29 @@ def safe_speed_mps(
     return np.where(disc >= 0.0, -0.5 * b * step_s + np.sqrt(np.maximum(disc, 0.0)), -1.0)
 
 
+def platform_accel_mps2(
+    command_mps2: ArrayLike,
+    speed_mps: ArrayLike,
+    spacing_m: ArrayLike,
+    ahead_speed_mps: ArrayLike,
+    max_decel_mps2: float,
+    jam_spacing_m: float,
+    step_s: float,
+) -> FloatArray:
+    """What the vehicle platform lets a command do over one step, on the true state: at most
+    the guard's `safe_speed_mps` (full braking where it is negative), at least -B.
+
+    The world applies it to every real-time CAV's command, whatever its controller (late,
+    starved or lied to) asked: from a state where full braking keeps the guard, the result
+    keeps it too (it is the planner's last two bounds), so no command can make a collision.
+    """
+    a = np.asarray(command_mps2, dtype=np.float64)
+    v = np.asarray(speed_mps, dtype=np.float64)
+    v_safe = safe_speed_mps(v, spacing_m, ahead_speed_mps, max_decel_mps2, jam_spacing_m, step_s)
+    a = np.where(v_safe > 0.0, np.minimum(a, (v_safe - v) / step_s), -max_decel_mps2)
+    return np.maximum(a, -max_decel_mps2)
+
+
 def can_brake_fully(
     speed_mps: ArrayLike,
     spacing_m: ArrayLike,

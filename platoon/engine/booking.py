@@ -102,17 +102,20 @@ def apply_reported(
     role: IntArray,
     platoon_id: IntArray,
     link_mode: IntArray,
+    motion: bool = True,
 ) -> None:
     """Give the vehicles in `reported` (the CAVs of a distributed run, by id) the end-of-step
-    state, role, platoon and link mode they report, in place."""
+    state (unless not `motion`: the world moved them), role, platoon and link mode they
+    report, in place."""
     for i, vid in enumerate(vehicle_id.tolist()):
         state = reported.get(vid)
         if state is not None:
-            position_m[i], speed_mps[i], accel_mps2[i] = (
-                state.position_m,
-                state.speed_mps,
-                state.accel_mps2,
-            )
+            if motion:
+                position_m[i], speed_mps[i], accel_mps2[i] = (
+                    state.position_m,
+                    state.speed_mps,
+                    state.accel_mps2,
+                )
             role[i], platoon_id[i] = state.role, state.platoon_id
             link_mode[i] = state.link_mode
 

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from platoon.behaviour.controller import spacing_error_m
+from platoon.behaviour.guard import platform_accel_mps2
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneContext
 from platoon.behaviour.planner import FleetPlanner, integrate
@@ -355,12 +356,16 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         nb: Neighbours,
         accel_mps2: FloatArray,
         reported: Mapping[int, ReportedState] | None = None,
+        plant: bool = False,
     ) -> None:
         """Move every vehicle with `accel_mps2`, book fuel and delay, let vehicles leave, detect
         collisions.
 
         Vehicles in `reported` (the CAVs of a distributed run, by id) take the state, role and
-        platoon they report for the end of the step instead.
+        platoon they report for the end of the step instead. With `plant` (real time) the
+        world is their vehicle instead: each reported acceleration is a command that the
+        platform applies through `guard.platform_accel_mps2` on the true state, so no
+        controller, late or lied to, can move a vehicle into a collision or off its physics.
         """
         m, s = self.model, self._v
         now, dt = self.time_s, m.step_s
@@ -370,6 +375,19 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
                 s["group"], accel_mps2, s["actuator_mps2"], s["pending_mps2"]
             )
             s["actuator_mps2"] = accel_mps2
+        if reported and plant:  # a CAV's beacon carries its realised acceleration
+            rows = np.flatnonzero(np.isin(s["vehicle_id"], list(reported)))
+            command = [reported[vid].accel_mps2 for vid in s["vehicle_id"][rows].tolist()]
+            accel_mps2 = accel_mps2.copy()
+            accel_mps2[rows] = platform_accel_mps2(
+                command,
+                v[rows],
+                nb.spacing_m[rows],
+                nb.ahead_speed_mps[rows],
+                self.brake_mps2,
+                m.road.jam_spacing_m,
+                dt,
+            )
         x_new, v_new, a_eff = integrate(x, v, accel_mps2, dt, compiled=True)
         if reported:
             before = s["link_mode"].copy()
@@ -382,6 +400,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
                 s["role"],
                 s["platoon_id"],
                 s["link_mode"],
+                motion=not plant,
             )
             self._book_link_changes(s["vehicle_id"], before, s["link_mode"])
             if not self.planner.ideal:  # a CAV's drivetrain state, as far as its beacon says
