@@ -170,6 +170,9 @@ RUN_FIELDS = (
     "missed_exits",
     "lane_changes",
     "min_gap_m",
+    "join_attempts",
+    "joins",
+    "follower_share",
     "wall_s",
 )
 

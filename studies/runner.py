@@ -82,6 +82,9 @@ def run_task(base: SimConfig, tasks: Sequence[Task]) -> list[RunResult]:
                 missed_exits=result.missed_exits,
                 lane_changes=result.lane_changes,
                 min_gap_m=result.min_gap_m,
+                join_attempts=result.joins.attempts,
+                joins=result.joins.joined,
+                follower_share=result.joins.follower_share if result.joins.cav_s > 0 else 0.0,
                 wall_s=wall_s,
             )
         )

@@ -32,6 +32,9 @@ class RunResult:
     missed_exits: int
     lane_changes: int
     min_gap_m: float
+    join_attempts: int = 0  #: joins begun (`JoinBooks`; 0 in studies saved before they existed)
+    joins: int = 0  #: joins that closed
+    follower_share: float = 0.0  #: share of CAV time spent as a platoon follower
     wall_s: float = field(default=0.0, compare=False)  #: the run's wall time (not a result)
 
     def measure(self, name: str) -> float:

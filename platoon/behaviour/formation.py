@@ -3,12 +3,13 @@
 A pure function over the vehicles of one lane ordered front to back, so the embedded engine and the
 coordinator node apply the same rules. Rules, all parameters in `Platooning`:
 - a CAV not in a platoon of two or more (new, or leading alone) joins the platoon of the CAV just
-  ahead if that one is within `join_range_m`, its platoon has room (`max_size`, joiners count),
-  and the catch-up can succeed within `catchup_max_s` (`join_reach_m`: otherwise far or slow
-  CAVs would start joins doomed to time out, each a burst of throttle for nothing);
+  ahead if that one is within `join_range_m` and its platoon has room (`max_size`, joiners
+  count); with `join_reach_check` (an option, not the paper's) only if the catch-up can succeed
+  within `catchup_max_s` (`join_reach_m`: far or slow CAVs would otherwise start joins doomed
+  to time out, each a burst of throttle);
 - a joiner may drive at `catchup_speed_factor` v_f; within `join_tolerance_m` of its desired
-  spacing it is a follower; after `catchup_max_s` it leads a new platoon of its own and waits as
-  long again before it tries to join once more;
+  spacing it is a follower; after `catchup_max_s` it leads a new platoon of its own (the
+  paper's rule) and waits `join_retry_s` before it tries to join once more;
 - a member whose vehicle ahead is no longer of its platoon (the leader left the road, a car cut in)
   or whose V2V link to it has degraded (`linked`, `platoon.behaviour.degradation`) splits off:
   it and the members behind it keep the old id if the old platoon has lost its leader, else they
@@ -198,6 +199,7 @@ def update_formation(
             rules.catchup_max_s,
             rules.join_range_m,
             rules.max_size,
+            rules.join_retry_s,
         ],
         dtype=np.float64,
     )
@@ -229,7 +231,7 @@ def update_formation(
         may_join,
     )
     near = np.flatnonzero(may_join)  # the catch-up reach only where it can matter
-    if near.size:
+    if near.size and rules.join_reach_check:
         reach = join_reach_m(
             speed[near],
             np.asarray(ahead_speed_mps, dtype=np.float64)[near],
@@ -267,13 +269,14 @@ def _splits_joins(
     """Splits, then joins completed or timed out (in place; `counter[0]`: the next platoon
     id); then each vehicle's eq 11 error (inf for non-CAVs), the platoon sizes and whether it
     may try to join the platoon ahead, before the catch-up reach."""
-    now, sj, tol, catchup_max, join_range, max_size = (
+    now, sj, tol, catchup_max, join_range, max_size, retry = (
         params[0],
         params[1],
         params[2],
         params[3],
         params[4],
         params[5],
+        params[6],
     )
     none, leader, follower, joining = roles[0], roles[1], roles[2], roles[3]
     n = len(role)
@@ -291,7 +294,7 @@ def _splits_joins(
         if role[i] == joining:  # the target left: give up, lead alone
             role[i], pid[i] = leader, counter[0]
             counter[0] += 1
-            retry_at[i] = now + catchup_max
+            retry_at[i] = now + retry
             continue
         leader_left = True
         for q in range(n):
@@ -316,7 +319,7 @@ def _splits_joins(
             elif now - join_since[i] > catchup_max:
                 role[i], pid[i] = leader, counter[0]
                 counter[0] += 1
-                retry_at[i] = now + catchup_max
+                retry_at[i] = now + retry
     # Candidates: new CAVs and leaders of one, behind a CAV of a platoon with room, in range.
     for i in range(n):
         if pid[i] > 0:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,7 @@ from platoon.model.jit import compiled
 from platoon.model.params import AIR_DENSITY_KG_M3, GRAVITY_MPS2, KMH_PER_MPS, Fuel, Model
 from platoon.road.corridor import Corridor
 from platoon.road.traffic import Columns, Neighbours
+from platoon.types import Role
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -63,6 +64,35 @@ TRAJECTORY_DTYPE = np.dtype(
 )
 
 
+@dataclass(frozen=True)
+class JoinBooks:
+    """How platoons formed over a run, from the roles each step ended with (the engine's own
+    formation, or what the CAVs of a distributed run report)."""
+
+    attempts: int = 0  #: a CAV began a join (its role became JOINING)
+    joined: int = 0  #: a join closed (JOINING -> FOLLOWER)
+    follower_s: float = 0.0  #: vehicle-seconds CAVs spent as platoon followers
+    cav_s: float = 0.0  #: vehicle-seconds of CAVs on the road
+
+    @property
+    def follower_share(self) -> float:
+        """The share of CAV time spent as a follower (nan without CAVs)."""
+        return self.follower_s / self.cav_s if self.cav_s > 0 else float("nan")
+
+    def booked(
+        self, role_before: IntArray, role: IntArray, cav: BoolArray, dt: float
+    ) -> JoinBooks:
+        """These books after one step whose roles went from `role_before` to `role`."""
+        joining, follower = int(Role.JOINING), int(Role.FOLLOWER)
+        now_joining, was_joining = role == joining, role_before == joining
+        return JoinBooks(
+            self.attempts + int(np.count_nonzero(now_joining & ~was_joining)),
+            self.joined + int(np.count_nonzero((role == follower) & was_joining)),
+            self.follower_s + dt * int(np.count_nonzero(role == follower)),
+            self.cav_s + dt * int(np.count_nonzero(cav)),
+        )
+
+
 @dataclass
 class Result:
     """What a run produced."""
@@ -79,6 +109,7 @@ class Result:
     min_gap_m: float  #: smallest bumper gap between consecutive vehicles of a lane
     lane_changes: int
     missed_exits: int
+    joins: JoinBooks = field(default_factory=JoinBooks)  #: platoon formation over the run
 
 
 @dataclass(frozen=True)
@@ -133,6 +164,7 @@ class BookingMixin:
     min_gap_m: float
     lane_changes: int
     missed_exits: int
+    joins: JoinBooks
     _vehicle_updates: int
     _arrival_index: int
     _queues: list[deque[int]]
@@ -211,6 +243,7 @@ class BookingMixin:
             min_gap_m=float(self.min_gap_m),
             lane_changes=self.lane_changes,
             missed_exits=self.missed_exits,
+            joins=self.joins,
         )
 
     # ---- leaving, collisions, records ---------------------------------------------------------

@@ -37,7 +37,14 @@ from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
 from platoon.behaviour.lanechange.base import LaneContext
 from platoon.behaviour.planner import FleetPlanner, integrate
 from platoon.behaviour.stability import stabilised
-from platoon.engine.booking import BookingMixin, ReportedState, Result, TripRow, apply_reported
+from platoon.engine.booking import (
+    BookingMixin,
+    JoinBooks,
+    ReportedState,
+    Result,
+    TripRow,
+    apply_reported,
+)
 from platoon.engine.config import UNLIMITED, Overrides, SimConfig
 from platoon.engine.entry import EntryMixin
 from platoon.engine.platoons import FormationMixin
@@ -98,6 +105,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         "origin",
         "destination",
         "role",
+        "last_role",  #: the role the last step ended with (for the join books)
         "platoon_id",
         "group",  #: the vehicle's type: index into the planners (heterogeneous fleets)
         "link_mode",  #: a CAV's `LinkMode` (cooperative, radar-only, ...)
@@ -133,6 +141,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         self.collisions = 0
         self.min_gap_m = np.inf
         self.lane_changes = 0
+        self.joins = JoinBooks()
         self.missed_exits = 0
         self._vehicle_updates = 0
         self._next_platoon_id = 1
@@ -407,6 +416,9 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
                 mine = np.isin(s["vehicle_id"], list(reported))
                 s["actuator_mps2"][mine] = a_eff[mine]
                 s["pending_mps2"][mine] = a_eff[mine, None]
+        role, cav = s["role"], s["vehicle_class"] == VehicleClass.CAV
+        self.joins = self.joins.booked(s["last_role"], role, cav, dt)
+        s["last_role"] = role.copy()
         rate, rate_drag = self._fuel_rates(nb, v, a_eff)
         s["fuel_l"] = s["fuel_l"] + rate * dt
         if self._books_drag_fuel:

@@ -17,6 +17,13 @@ def run_summary(sim: Simulation, wall_s: float) -> dict[str, Any]:
     simulated_s = result.steps * config.model.step_s
     return {
         "lane_changes": result.lane_changes,
+        "joins": {
+            "attempts": result.joins.attempts,
+            "joined": result.joins.joined,
+            "follower_share": round(result.joins.follower_share, 4)
+            if result.joins.cav_s > 0
+            else None,
+        },
         "string_stability": sim.notes,
         "missed_exits": result.missed_exits,
         "seed": config.seed,

@@ -269,6 +269,8 @@ SPEC_PLATOONING: dict[str, Spec] = {  # formation; a corridor file adds the poli
     "catchup_max_s": Num(_P.catchup_max_s, lo=0.0, hi=600.0, above=True),
     "join_range_m": Num(_P.join_range_m, lo=0.0, hi=2000.0, above=True),
     "join_tolerance_m": Num(_P.join_tolerance_m, lo=0.0, hi=50.0, above=True),
+    "join_reach_check": Flag(_P.join_reach_check),
+    "join_retry_s": Num(_P.join_retry_s, lo=0.0, finite=False),  #: .inf: never again
     "follower_steady_state": Choice(tuple(mode.value for mode in FollowerSteadyState)),
 }
 SPEC_FUEL: dict[str, Spec] = {"drag_reduction": Flag(False)}
