@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from platoon.model.dynamics import grade_resistance_n
+from platoon.model.dynamics import kernel_constants
 from platoon.model.jit import kernel
-from platoon.model.params import AIR_DENSITY_KG_M3, GRAVITY_MPS2, KMH_PER_MPS, Model
+from platoon.model.params import KMH_PER_MPS, Model
 from platoon.types import Role
 
 IntArray = NDArray[np.int64]
@@ -82,23 +82,13 @@ def join_reach_m(
     va = np.asarray(ahead_speed_mps, dtype=np.float64)
     n = v.size
     h = np.full(n, ctrl.time_gap_s) if time_gap_s is None else np.asarray(time_gap_s, np.float64)
-    cos_theta = 1.0 / math.sqrt(1.0 + road.grade**2)
-    area_m2 = veh.drag_coefficient * road.altitude_factor * veh.frontal_area_m2
     k = np.array(  # each as the numpy functions compute it (Python floats, left to right)
         [
             rules.catchup_speed_factor * road.free_speed_mps,  # v_c
             ctrl.gain_per_s,
             rules.join_tolerance_m,
             rules.catchup_max_s,
-            0.5 * AIR_DENSITY_KG_M3 * area_m2,
-            veh.mass_kg * GRAVITY_MPS2 * cos_theta * road.rolling_c0,
-            veh.rolling_c1_h_per_km,
-            veh.rolling_c2,
-            grade_resistance_n(veh, road),
-            3600.0 * veh.driveline_efficiency * veh.power_kw,
-            veh.tractive_axle_share * veh.mass_kg * GRAVITY_MPS2 * road.friction_coefficient,
-            veh.throttle,
-            veh.mass_kg,
+            *kernel_constants(veh, road),
             KMH_PER_MPS,
         ]
     )

@@ -25,10 +25,9 @@ from numpy.typing import NDArray
 from platoon.behaviour.controller import CONTROLLERS, LongitudinalController, TimeGapController
 from platoon.model.actuation import realise, virtual_state
 from platoon.model.carfollowing import VanAerde
-from platoon.model.dynamics import FloatArray, grade_resistance_n, min_accel_mps2
+from platoon.model.dynamics import FloatArray, kernel_constants, min_accel_mps2
 from platoon.model.jit import compiled, kernel
 from platoon.model.params import (
-    AIR_DENSITY_KG_M3,
     GRAVITY_MPS2,
     KMH_PER_MPS,
     FollowerSteadyState,
@@ -100,21 +99,11 @@ class MotionPlanner:
         veh, road, dt = m.vehicle, m.road, m.step_s
         ctrl = self.controller
         b = -self.min_accel_mps2
-        area_m2 = veh.drag_coefficient * road.altitude_factor * veh.frontal_area_m2
-        cos_theta = 1.0 / math.sqrt(1.0 + road.grade**2)
         follower = self.follower_van_aerde or self.road_van_aerde
         row = [
             dt,
             dt**2,
-            0.5 * AIR_DENSITY_KG_M3 * area_m2,
-            veh.mass_kg * GRAVITY_MPS2 * cos_theta * road.rolling_c0,
-            veh.rolling_c1_h_per_km,
-            veh.rolling_c2,
-            grade_resistance_n(veh, road),
-            3600.0 * veh.driveline_efficiency * veh.power_kw,
-            veh.tractive_axle_share * veh.mass_kg * GRAVITY_MPS2 * road.friction_coefficient,
-            veh.throttle,
-            veh.mass_kg,
+            *kernel_constants(veh, road),
             2.0 * veh.desired_decel_mps2,
             road.jam_spacing_m,
             *_van_aerde_row(self.road_van_aerde),

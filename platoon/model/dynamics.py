@@ -55,6 +55,26 @@ def grade_resistance_n(vehicle: Vehicle, road: Road) -> float:
     return vehicle.mass_kg * GRAVITY_MPS2 * road.grade
 
 
+def kernel_constants(vehicle: Vehicle, road: Road) -> list[float]:
+    """Eqs 1-5's constants in the order the compiled kernels read them (the planner's and the
+    formation's), each as the functions above compute it (Python floats, left to right, so a
+    kernel's arithmetic gives their bits): rho C_d C_h A_f / 2, m g cos(theta) C_r0, C_r1, C_r2,
+    R_g, 3600 eta_d P, m_ta g mu, the throttle level gamma, m."""
+    area_m2 = vehicle.drag_coefficient * road.altitude_factor * vehicle.frontal_area_m2
+    cos_theta = 1.0 / math.sqrt(1.0 + road.grade**2)
+    return [
+        0.5 * AIR_DENSITY_KG_M3 * area_m2,
+        vehicle.mass_kg * GRAVITY_MPS2 * cos_theta * road.rolling_c0,
+        vehicle.rolling_c1_h_per_km,
+        vehicle.rolling_c2,
+        grade_resistance_n(vehicle, road),
+        3600.0 * vehicle.driveline_efficiency * vehicle.power_kw,
+        vehicle.tractive_axle_share * vehicle.mass_kg * GRAVITY_MPS2 * road.friction_coefficient,
+        vehicle.throttle,
+        vehicle.mass_kg,
+    ]
+
+
 def resistance_n(speed_mps: ArrayLike, vehicle: Vehicle, road: Road) -> FloatArray:
     """R_a + R_r + R_g, the force the engine must overcome at constant speed."""
     return (
