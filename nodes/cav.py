@@ -288,7 +288,11 @@ class CavNode(Node):
             self.screen.refuse(Refusal.MALFORMED)
             self.get_logger().warning(f"ignored a bad beacon: {exc}", throttle_duration_sec=5.0)
             return
-        if not self.screen.admits(beacon, sender, self._sensing_step):
+        current = self._sensing_step
+        if self.mode is not Mode.LOCKSTEP and current is not None:  # real time: the clock's
+            # step, not that of the newest sensing, which a starved process may take late
+            current = max(current, int(self.get_clock().now().nanoseconds * 1e-9 / self._step_s))
+        if not self.screen.admits(beacon, sender, current):
             return
         newest = self._sensing_step or 0
         if self.mode is Mode.LOCKSTEP and beacon.step + self.agent.window_steps <= newest:
