@@ -70,3 +70,30 @@ def test_drag_reduction_saves_a_few_percent_for_a_follower_at_100_kmh() -> None:
 def test_delay_is_zero_at_free_speed_and_dt_when_stopped() -> None:
     assert delay_increment_s(ROAD.free_speed_mps, ROAD.free_speed_mps, 0.1) == 0.0
     assert delay_increment_s(0.0, ROAD.free_speed_mps, 0.1) == pytest.approx(0.1)
+
+
+def test_the_world_state_carries_each_vehicle_s_fuel_rate_of_the_last_step() -> None:
+    """/world/state's `fuel_rate_lps` is eq 17 at the step that led to the state: the speed at
+    its start and the acceleration over it (the snapshot's own), from the model's functions."""
+    from platoon.agents.world import snapshot
+    from platoon.engine import Simulation
+    from platoon.engine.config import Demand, single_lane
+
+    sim = Simulation(single_lane(duration_s=60.0, demand=Demand(flow_vph=1800.0, cav_share=0.5)))
+    speed_before: dict[int, float] = {}
+    checked = 0
+    while not sim.done:
+        snap = snapshot(sim)
+        for vid, rate, accel in zip(
+            snap.vehicle_id.tolist(),
+            snap.fuel_rate_lps.tolist(),
+            snap.accel_mps2.tolist(),
+            strict=True,
+        ):
+            if vid in speed_before:
+                power = engine_power_kw(speed_before[vid], accel, CAR, ROAD)
+                assert rate == pytest.approx(float(fuel_rate_lps(power, FUEL)), rel=1e-9)
+                checked += 1
+        speed_before = dict(zip(snap.vehicle_id.tolist(), snap.speed_mps.tolist(), strict=True))
+        sim.step()
+    assert checked > 1000

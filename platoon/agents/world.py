@@ -27,7 +27,6 @@ def snapshot(sim: Simulation) -> WorldSnapshot:
     """Ground truth of every vehicle at the start of the step, in the engine's (lane,
     position) order."""
     vehicles = sim.vehicles
-    n = vehicles["vehicle_id"].size
     return WorldSnapshot(
         step=sim.step_index,
         stamp_s=sim.time_s,
@@ -41,7 +40,7 @@ def snapshot(sim: Simulation) -> WorldSnapshot:
         length_m=vehicles["length_m"],
         platoon_id=vehicles["platoon_id"],
         role=vehicles["role"],
-        fuel_rate_lps=np.zeros(n),
+        fuel_rate_lps=vehicles["fuel_rate_lps"],
         link_mode=vehicles["link_mode"],
     )
 

@@ -92,6 +92,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         "delay_s",
         "fuel_l",
         "fuel_drag_on_l",
+        "fuel_rate_lps",  #: the fuel rate over the last step (eq 17), for /world/state
         "join_since_s",
         "retry_at_s",
         "last_change_s",
@@ -420,6 +421,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         self.joins = self.joins.booked(s["last_role"], role, cav, dt)
         s["last_role"] = role.copy()
         rate, rate_drag = self._fuel_rates(nb, v, a_eff)
+        s["fuel_rate_lps"] = rate
         s["fuel_l"] = s["fuel_l"] + rate * dt
         if self._books_drag_fuel:
             s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
