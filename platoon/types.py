@@ -23,13 +23,18 @@ class Role(IntEnum):
     JOINING = 3  #: catching up with a platoon ahead, at most catch-up speed for a limited time
 
 
-_FOLLOWER, _JOINING = int(Role.FOLLOWER), int(Role.JOINING)  # enum lookups cost per step
+_LEADER, _FOLLOWER, _JOINING = int(Role.LEADER), int(Role.FOLLOWER), int(Role.JOINING)
 
 
-def controlled_mask(role: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """Platoon followers and joiners: the vehicles the controller drives (eq 13); the others
-    (humans, leaders, CAVs alone) drive by the RPA (eq 10)."""
+def controlled_mask(
+    role: NDArray[np.int64], link_head: NDArray[np.bool_] | None = None
+) -> NDArray[np.bool_]:
+    """Platoon followers and joiners, and leaders that head a platoon cut at a link end
+    (`link_head`, `platoon.behaviour.formation`): the vehicles the controller drives (eq 13);
+    the others (humans, leaders, CAVs alone) drive by the RPA (eq 10)."""
     mask: NDArray[np.bool_] = (role == _FOLLOWER) | (role == _JOINING)
+    if link_head is not None:
+        mask |= link_head & (role == _LEADER)
     return mask
 
 

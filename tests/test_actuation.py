@@ -21,7 +21,7 @@ from platoon.engine import (
     single_lane,
 )
 from platoon.model.actuation import Actuation, realise, virtual_state
-from platoon.model.params import Controller, Model, Road, Vehicle
+from platoon.model.params import Controller, Model, Platooning, Road, Vehicle
 from platoon.road.corridor import Corridor, OdFlow, OffRamp, OnRamp
 from platoon.types import Role, VehicleClass
 
@@ -222,11 +222,17 @@ test_cut_ins_and_merges_with_lagged_drivetrains_never_collide_at_length = pytest
 )
 
 
+#: CAVs whose join timed out try again after 6.5 s (an option; the paper's rule never does),
+#: so that the slowdown packs them into platoons on this short road
+RETRYING = Model(platooning=Platooning(join_retry_s=6.5))
+
+
 def test_lockstep_agents_with_a_drivetrain_reproduce_the_engine() -> None:
     """The CAV agent runs the same drivetrain as the engine: the protocol run equals it."""
     from test_distributed_logic import run_protocol
 
     config = single_lane(
+        model=RETRYING,
         road_length_m=1200.0,
         duration_s=150.0,
         demand=Demand(flow_vph=2200.0, cav_share=0.7),

@@ -90,7 +90,8 @@ def test_a_cav_node_started_with_its_own_time_gap_announces_it_and_holds_it(
         "road": {"length_m": 3000},
         "demand": {"flow_vph": 2400, "cav_share": 1.0, "arrivals": "uniform", "until_s": 6},
         "controller": {"time_gap_s": 0.6},
-        # a slowdown packs the three CAVs into one platoon
+        # a slowdown packs the three CAVs into one platoon (a timed-out join is tried again)
+        "platooning": {"join_retry_s": 6.5},
         "incidents": [{"start_s": 8, "duration_s": 12, "speed_kmh": 40, "position_m": 150}],
     }
     scenario = tmp_path / "s.yaml"

@@ -168,27 +168,28 @@ def test_a_ramp_vehicle_waits_at_the_end_for_a_gap() -> None:
     assert sim.collisions == 0
 
 
-def saturated_merge(yield_lookback: int) -> SimConfig:
-    """Two lanes near capacity and a heavy on-ramp: the merge is oversaturated."""
+def saturated_merge(yield_lookback: int, cav_share: float = 0.0) -> SimConfig:
+    """Two lanes near capacity and a heavy on-ramp: the merge is oversaturated (CAVs, if any,
+    platoon on both lanes, configuration A)."""
     return SimConfig(
         corridor=Corridor((400.0,) * 4, lanes=2, on_ramps=(OnRamp("on1", 1, 200.0),)),
         od=(OdFlow("start", "end", 3600.0), OdFlow("on1", "end", 1500.0)),
         duration_s=180.0,
+        cav_share=cav_share,
+        policy=PAPER_CONFIGURATIONS["A" if cav_share else "none"],
         lane_change=LaneChange(yield_lookback=yield_lookback),
         record_trajectories=True,
     )
 
 
-def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> None:
-    """Cooperative merging (Hidas 2005): lane-0 vehicles slow down for the ramp vehicles, so the
-    ramp's own queue (the vertical one) stays short and the main lane queues instead; no yield
-    ever breaks the guard's invariant."""
-    cfg = saturated_merge(3)
+def yields_kept_safe(cfg: SimConfig) -> tuple[Simulation, int, int]:
+    """Run `cfg` checking at every step that every yield keeps the guard's invariant; the run,
+    the yields and those by platoon members (followers, joiners)."""
     sim = Simulation(cfg)
     steps = round(cfg.duration_s / cfg.model.step_s)
     m = sim.model
     b, sj = -sim.planner.min_accel_mps2, m.road.jam_spacing_m
-    yielded = 0
+    yielded = by_members = 0
     for _ in range(steps):
         nb = sim.begin_step()
         s = sim._v
@@ -197,22 +198,32 @@ def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> Non
         x, v = s["position_m"], s["speed_mps"]
         y = np.flatnonzero(nb.yields_to >= 0)
         yielded += y.size
+        by_members += int(np.isin(s["role"][y], (Role.FOLLOWER, Role.JOINING)).sum())
         r, lead = nb.yields_to[y], nb.leader[y]
         assert np.all(s["lane"][y] == 0) and np.all(s["lane"][r] < 0)
         assert np.all(x[r] > x[y])
         assert np.all(can_brake_fully(v[y], x[r] - x[y], v[r], b, sj, DT))
         # Behind what it sees ahead (the virtual leader where that binds): full braking stops it
-        # s_j behind, to a millimetre (creeping at a few cm/s in a queue, one step's travel
-        # v dt / 2 can exceed the room by a fraction of a mm; the bumpers stay s_j - L apart).
+        # s_j behind (below B dt it stops within the step, in v^2 / 2B, which the guard's
+        # trapezoid v dt / 2 overstates: there the test is the stop itself).
         vl = nb.ahead_speed_mps[y]
-        overshoot_m = v[y] * DT / 2.0 - (nb.spacing_m[y] - sj + vl * vl / (2.0 * b))
-        ok = can_brake_fully(v[y], nb.spacing_m[y], vl, b, sj, DT) | (overshoot_m <= 1e-3)
+        room_m = nb.spacing_m[y] - sj + vl * vl / (2.0 * b)
+        creeping = (v[y] < b * DT) & (v[y] * v[y] / (2.0 * b) <= room_m + 1e-9)
+        ok = can_brake_fully(v[y], nb.spacing_m[y], vl, b, sj, DT) | creeping
         assert np.all(ok)
         real = lead >= 0
         v_safe = safe_speed_mps(v[y][real], (x[lead] - x[y])[real], v[lead][real], b, sj, DT)
         assert np.all(v_safe >= np.maximum(v[y][real] - b * DT, 0.0) - 1e-3)
         sim.form_platoons(nb)
         sim.finish_step(nb, sim.plan(nb))
+    return sim, yielded, by_members
+
+
+def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> None:
+    """Cooperative merging (Hidas 2005): lane-0 vehicles slow down for the ramp vehicles, so the
+    ramp's own queue (the vertical one) stays short and the main lane queues instead; no yield
+    ever breaks the guard's invariant."""
+    sim, yielded, _ = yields_kept_safe(saturated_merge(3))
     result = sim.result()
     assert result.collisions == 0 and yielded > 0
     ramp_trips = result.trips[result.trips["origin"] == 1]
@@ -229,6 +240,29 @@ def test_at_a_saturated_merge_lane_0_yields_and_the_ramp_gets_in_safely() -> Non
     w_traj = without.trajectories
     w_up = (w_traj["lane"] == 0) & (w_traj["position_m"] > 300.0) & (w_traj["position_m"] < 600.0)
     assert traj["speed_mps"][upstream].mean() < w_traj["speed_mps"][w_up].mean() - 2.0
+
+
+def test_platoon_members_yield_at_a_merge_and_leave_their_platoon_for_it() -> None:
+    """Issue 11 point 4: a follower or joiner in lane 0 yields like anyone else (its controller
+    keeps its spacing behind the merging vehicle); once that vehicle is in, the member leads the
+    rest of its platoon (formation's split at a car that cut in). Before, members never yielded."""
+    sim, yielded, by_members = yields_kept_safe(saturated_merge(3, cav_share=0.8))
+    result = sim.result()
+    assert result.collisions == 0 and by_members > 0, (yielded, by_members)
+    traj = result.trajectories
+    # members of lane 0 whose vehicle ahead came off the ramp: the split left none of them a
+    # follower behind it (trajectories are in (lane, position) order per step)
+    ramp_ids = set(result.trips["vehicle_id"][result.trips["origin"] == 1].tolist())
+    assert len(ramp_ids) > 20
+    same_step = traj["time_s"][1:] == traj["time_s"][:-1]
+    same_lane = (traj["lane"][1:] == 0) & (traj["lane"][:-1] == 0) & same_step
+    behind_ramp = same_lane & np.isin(traj["vehicle_id"][1:], list(ramp_ids))
+    assert behind_ramp.any()
+    # the vehicle ahead of a follower is of its platoon, the ramp vehicle's too
+    follower_behind = behind_ramp & (traj["role"][:-1] == Role.FOLLOWER)
+    assert np.all(
+        traj["platoon_id"][:-1][follower_behind] == traj["platoon_id"][1:][follower_behind]
+    )
 
 
 def test_moderate_demand_every_exit_is_taken() -> None:
@@ -255,7 +289,9 @@ def test_moderate_demand_every_exit_is_taken() -> None:
 
 
 # ---- platoons and lane policy -----------------------------------------------------------------
-def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> Result:
+def platoon_runs(
+    policy: PlatoonPolicy, max_size: int | None = None, lane_change: LaneChange | None = None
+) -> Result:
     corridor = Corridor((400.0,) * 5, lanes=3)
     config = SimConfig(
         corridor=corridor,
@@ -266,6 +302,7 @@ def platoon_runs(policy: PlatoonPolicy, max_size: int | None = None) -> Result:
         record_trajectories=True,
         seed=3,
         book_both_fuels=True,
+        lane_change=lane_change or LaneChange(),
     )
     return run(config)[1]
 
@@ -291,18 +328,35 @@ def test_platoons_respect_max_size_and_per_link_never_spans_a_link_end(per_link:
     assert (not spans.any()) if per_link else spans.any()
 
 
+def _on_lanes(traj: np.ndarray, cls: VehicleClass, lanes: tuple[int, ...]) -> float:
+    """The share of this class's vehicle-steps past the entry that are on `lanes`."""
+    mine = (traj["vehicle_class"] == cls) & (traj["position_m"] > 800.0)
+    return float(np.isin(traj["lane"][mine], lanes).mean())
+
+
 @pytest.mark.parametrize("lanes", [LanePolicy.LEFTMOST_1, LanePolicy.LEFTMOST_2])
-def test_cavs_platoon_only_on_the_policy_lanes(lanes: LanePolicy) -> None:
+def test_cavs_platoon_only_on_the_policy_lanes_and_choose_lanes_as_the_policy_says(
+    lanes: LanePolicy,
+) -> None:
     policy = PlatoonPolicy(lanes, 22, True)
-    result = platoon_runs(policy)
-    traj = result.trajectories
     allowed = policy.platooning_lanes(3)
-    in_role = traj["role"] != Role.NONE
-    assert in_role.any()
-    assert np.isin(traj["lane"][in_role], allowed).all()
-    # ... and CAVs gather there: most CAV-steps away from the entry are on those lanes.
-    cav = (traj["vehicle_class"] == VehicleClass.CAV) & (traj["position_m"] > 800.0)
-    assert np.isin(traj["lane"][cav], allowed).mean() > 0.8
+    share = {}
+    for cav_lanes, bias in (("free", 0.0), ("free", 3.0), ("dedicated", 0.0)):
+        lc = LaneChange(cav_lanes=cav_lanes, platooning_lane_bias_mps2=bias)
+        traj = platoon_runs(policy, lane_change=lc).trajectories
+        in_role = traj["role"] != Role.NONE
+        assert in_role.any()
+        assert np.isin(traj["lane"][in_role], allowed).all()  # platoons only on those lanes
+        share[cav_lanes, bias] = (
+            _on_lanes(traj, VehicleClass.CAV, allowed),
+            _on_lanes(traj, VehicleClass.HUMAN, allowed),
+        )
+    # The paper's reading: CAVs enter and change lanes as humans do, so many CAV-steps are off
+    # the platooning lanes (members keep their lane, so more than the human share stays); a
+    # bias draws more of them there; dedicated lanes hold nearly all of them there.
+    cav, dedicated = share["free", 0.0][0], share["dedicated", 0.0][0]
+    assert dedicated > 0.95 and cav < dedicated - 0.25, share
+    assert share["free", 3.0][0] > cav + 0.05, share
 
 
 def test_one_run_books_the_fuel_with_and_without_drag_reduction() -> None:

@@ -264,7 +264,15 @@ def test_no_command_through_the_platform_makes_a_collision(
     x_f, x_l = 0.0, S_J + max(need_m, 0.0) + extra_m + 0.1
     for command, lead in steps:
         v_safe = float(safe_speed_mps(v_f, x_l - x_f, v_l, B_MPS2, S_J, DT))
-        assert v_safe >= max(v_f - B_MPS2 * DT, 0.0) - 1e-9  # the guard's invariant
+        # the guard's invariant: full braking stops s_j behind where the vehicle ahead would
+        # (below B dt the vehicle stops within the step, in v^2 / 2B, which the guard's
+        # trapezoid v dt / 2 overstates, so there its test is the stop itself)
+        room_m = x_l - x_f - S_J + v_l * v_l / (2 * B_MPS2)
+        stops_m = v_f * v_f / (2 * B_MPS2)
+        if v_f >= B_MPS2 * DT:
+            assert v_safe >= v_f - B_MPS2 * DT - 1e-9
+        else:
+            assert stops_m <= room_m + 1e-9
         a_f = float(platform_accel_mps2(command, v_f, x_l - x_f, v_l, B_MPS2, S_J, DT))
         assert -B_MPS2 - 1e-12 <= a_f <= max(command, -B_MPS2) + 1e-12
         a_l = -B_MPS2 if lead < 0 else 3.0 * lead  # the leader brakes fully or does anything

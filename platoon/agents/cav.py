@@ -57,6 +57,7 @@ class CavAgent:
     role: Role = Role.NONE
     platoon_id: int = 0
     platoon_index: int = 0
+    link_head: bool = False  #: heads a platoon cut at a link end: the controller drives it
     catchup_speed_mps: float = 0.0
     commands_applied: int = 0  #: seq of the last command applied
     seq: int = 0
@@ -131,8 +132,12 @@ class CavAgent:
             return
         self.commands_applied = command.seq
         self.platoon_index = command.platoon_index
+        if command.kind is not CommandKind.CHANGE_LANE:
+            self.link_head = False
         if command.kind is CommandKind.LEAD:
             self.role, self.platoon_id = Role.LEADER, command.platoon_id
+            # a leader told whom to follow heads a platoon cut at a link end (`formation`)
+            self.link_head = command.target_vehicle_id != 0
         elif command.kind is CommandKind.JOIN:
             self.role, self.platoon_id = Role.JOINING, command.platoon_id
             # the vehicle's own limit, whatever the command says (authority stays on board)
@@ -181,7 +186,7 @@ class CavAgent:
         else:
             spacing, ahead_v, ahead_a = FAR_SPACING_M, self.speed_mps, 0.0
         self.lane = sensing.own_lane  # the world's lane-change layer moved it (localisation)
-        controlled = controlled_mask(np.array([self.role], np.int64))
+        controlled = controlled_mask(np.array([self.role], np.int64), np.array([self.link_head]))
         group = np.zeros(1, np.int64)
         hold = sensing.hold_speed_mps if sensing.hold else np.inf
         spacing, ahead_v, ahead_a, radar = self._perceive(

@@ -45,6 +45,7 @@ class _Member:
     retry_at_s: float = 0.0
     index: int = 0
     lane: int = 0
+    link_head: bool = False  #: heads a platoon cut at a link end (`formation`)
 
 
 @dataclass
@@ -113,15 +114,17 @@ class Coordinator:
             members[vid] = mem if mem is not None and cav else _Member(lane=ln)
         self.members = members
         mems = [members[v] for v in ids]
-        before = [(mem.role, mem.platoon_id, mem.index) for mem in mems]
+        before = [(mem.role, mem.platoon_id, mem.index, mem.link_head) for mem in mems]
         for mem, ln in zip(mems, lanes, strict=True):
             if mem.lane != ln:
                 mem.role, mem.platoon_id, mem.index, mem.lane = int(Role.NONE), 0, 0, ln
+                mem.link_head = False
         role = np.array([mem.role for mem in mems], np.int64)
         pid = np.array([mem.platoon_id for mem in mems], np.int64)
         join_since = np.array([mem.join_since_s for mem in mems])
         retry_at = np.array([mem.retry_at_s for mem in mems])
         index = np.array([mem.index for mem in mems], np.int64)
+        head = np.array([mem.link_head for mem in mems], bool)
         target = np.zeros(len(ids), np.int64)
         x, v, lane = world.position_m, world.speed_mps, world.lane
         gaps = self._time_gaps(ids, world.vehicle_class.tolist())
@@ -140,16 +143,23 @@ class Coordinator:
             order.append(idx)
             k = idx.size
             ahead = np.arange(k, dtype=np.int64) - 1
+            cut = None
             if self.link_of is not None:
                 li = self.link_of(x[idx])
-                ahead = np.where(np.concatenate(([False], li[1:] != li[:-1])), -1, ahead)
+                cut = np.concatenate(([False], li[1:] != li[:-1]))
+                ahead = np.where(cut, -1, ahead)
             xs, vs = x[idx], v[idx]
             spacing = np.where(
                 ahead >= 0, np.concatenate(([FAR_SPACING_M], xs[:-1] - xs[1:])), FAR_SPACING_M
             )
             ahead_v = np.where(ahead >= 0, np.concatenate((vs[:1], vs[:-1])), vs)
             state = FormationState(
-                role[idx], pid[idx], join_since[idx], retry_at[idx], self.next_platoon_id
+                role[idx],
+                pid[idx],
+                join_since[idx],
+                retry_at[idx],
+                self.next_platoon_id,
+                link_head=head[idx],
             )
             update_formation(
                 state,
@@ -162,19 +172,23 @@ class Coordinator:
                 m,
                 None if gaps is None else gaps[idx],
                 linked[idx],
+                cut=cut,
             )
             self.next_platoon_id = state.next_platoon_id
+            head[idx] = state.link_head
             role[idx], pid[idx] = state.role, state.platoon_id
             join_since[idx], retry_at[idx] = state.join_since_s, state.retry_at_s
             index[idx] = platoon_index(state.platoon_id)
+            # a joiner's target, and the vehicle a head follows across its link end
             front = np.concatenate(([0], world.vehicle_id[idx[:-1]]))
-            target[idx] = np.where((ahead >= 0) & (state.role == Role.JOINING), front, 0)
+            joins = (ahead >= 0) & (state.role == Role.JOINING)
+            target[idx] = np.where(joins | head[idx], front, 0)
         commands: list[Command] = []
         for i, (vid, mem) in enumerate(zip(ids, mems, strict=True)):
             mem.role, mem.platoon_id = int(role[i]), int(pid[i])
             mem.join_since_s, mem.retry_at_s = float(join_since[i]), float(retry_at[i])
-            mem.index = int(index[i])
-            if is_cav[i] and (mem.role, mem.platoon_id, mem.index) != before[i]:
+            mem.index, mem.link_head = int(index[i]), bool(head[i])
+            if is_cav[i] and (mem.role, mem.platoon_id, mem.index, mem.link_head) != before[i]:
                 commands.append(self._command(vid, mem, int(target[i]), now_s))
         front_first = np.concatenate(order) if order else np.zeros(0, np.int64)
         return commands, self._statuses(world, front_first.tolist(), now_s)

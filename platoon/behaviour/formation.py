@@ -14,7 +14,13 @@ coordinator node apply the same rules. Rules, all parameters in `Platooning`:
   or whose V2V link to it has degraded (`linked`, `platoon.behaviour.degradation`) splits off:
   it and the members behind it keep the old id if the old platoon has lost its leader, else they
   take a new id, with the split-off member as leader; a degraded CAV joins no one until its
-  link has recovered.
+  link has recovered;
+- per-link platoons (`cut`: the vehicle ahead is on the next link and does not count): a member
+  cut off at a link end heads the new platoon and keeps the cooperative controller behind the
+  vehicle ahead (`link_head`), rather than falling back to the road's car-following model,
+  which at a platoon's spacing wants a much lower speed and coasts; it stays a head while it
+  leads and the vehicle ahead is a CAV of a platoon, over its link's cut or behind it, and its
+  link is cooperative, and (leading alone) it may join the platoon ahead once on its link.
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ class FormationState:
     #: scratch of platoon sizes by id, all zeros between calls (kept by a caller that applies
     #: the rules at every step, so it is not allocated, as large as the ids, every time)
     sizes: IntArray | None = None
+    #: leaders that head a platoon cut at a link end, driven by the controller (None: none yet)
+    link_head: BoolArray | None = None
 
     def new_platoon(self) -> int:
         """A fresh platoon id."""
@@ -167,11 +175,13 @@ def update_formation(
     time_gap_s: FloatArray | None = None,
     linked: BoolArray | None = None,
     compiled: bool = False,
+    cut: BoolArray | None = None,
 ) -> None:
     """Apply the formation rules once; `ahead[i]` is the index of the vehicle ahead or -1
     (`spacing_m` and `ahead_speed_mps` then FAR_SPACING_M and the own speed); `time_gap_s` is
     each vehicle's h_des where the fleet is heterogeneous (else the model's); `linked` marks
-    the CAVs in cooperative link mode (None: all). The rules are two kernels (`_splits_joins`,
+    the CAVs in cooperative link mode (None: all); `cut` the vehicles whose vehicle ahead is on
+    the next link (per-link platoons; None: none). The rules are two kernels (`_splits_joins`,
     then `join_reach_m`, then `_candidates`), run compiled if `compiled` (the engine), else
     interpreted (the coordinator node), with the same bits."""
     rules = model.platooning
@@ -198,17 +208,21 @@ def update_formation(
     speed = np.asarray(speed_mps, dtype=np.float64)
     cav = np.asarray(is_cav, dtype=np.bool_)
     linked_ = np.ones(n, bool) if linked is None else np.asarray(linked, dtype=np.bool_)
+    cut_ = np.zeros(n, bool) if cut is None else np.asarray(cut, dtype=np.bool_)
+    if state.link_head is None:
+        state.link_head = np.zeros(n, bool)
     # platoon sizes by id, room for a new platoon per vehicle (zeros again after the kernels)
     if state.sizes is None or state.sizes.size < state.next_platoon_id + n + 1:
         state.sizes = np.zeros(2 * (state.next_platoon_id + n + 1), np.int64)
     size = state.sizes
     error, may_join = np.empty(n), np.empty(n, bool)
     counter = np.array([state.next_platoon_id], np.int64)
-    arrays = (state.role, state.platoon_id, state.join_since_s, state.retry_at_s)
+    arrays = (state.role, state.platoon_id, state.join_since_s, state.retry_at_s, state.link_head)
     kernel(_splits_joins, compiled)(
         *arrays,
         cav,
         ahead,
+        cut_,
         spacing,
         speed,
         h,
@@ -230,7 +244,9 @@ def update_formation(
             compiled,
         )
         may_join[near] = error[near] <= reach
-    kernel(_candidates, compiled)(*arrays, cav, ahead, params, _ROLES, counter, size, may_join)
+    kernel(_candidates, compiled)(
+        *arrays, cav, ahead, cut_, linked_, params, _ROLES, counter, size, may_join
+    )
     state.next_platoon_id = int(counter[0])
 
 
@@ -243,8 +259,10 @@ def _splits_joins(
     pid: Any,
     join_since: Any,
     retry_at: Any,
+    head: Any,
     is_cav: Any,
     ahead: Any,
+    cut: Any,
     spacing: Any,
     speed: Any,
     h: Any,
@@ -281,6 +299,7 @@ def _splits_joins(
         if not split[i]:
             continue
         old = pid[i]
+        head[i] = cut[i]  # cut off at a link end: it heads the new platoon
         if role[i] == joining:  # the target left: give up, lead alone
             role[i], pid[i] = leader, counter[0]
             counter[0] += 1
@@ -305,9 +324,9 @@ def _splits_joins(
         error[i] = spacing[i] - sj - h[i] * speed[i] if is_cav[i] else math.inf
         if role[i] == joining:
             if abs(error[i]) <= tol:
-                role[i] = follower
+                role[i], head[i] = follower, False
             elif now - join_since[i] > catchup_max:
-                role[i], pid[i] = leader, counter[0]
+                role[i], pid[i], head[i] = leader, counter[0], False
                 counter[0] += 1
                 retry_at[i] = now + retry
     # Candidates: new CAVs and leaders of one, behind a CAV of a platoon with room, in range.
@@ -334,8 +353,11 @@ def _candidates(
     pid: Any,
     join_since: Any,
     retry_at: Any,
+    head: Any,
     is_cav: Any,
     ahead: Any,
+    cut: Any,
+    linked: Any,
     params: Any,
     roles: Any,
     counter: Any,
@@ -343,7 +365,8 @@ def _candidates(
     may_join: Any,
 ) -> None:
     """New CAVs and leaders of one (after their retry wait) join the platoon ahead if they may
-    and it still has room, front first; a new CAV that may not leads a platoon of its own."""
+    and it still has room, front first; a new CAV that may not leads a platoon of its own. Then
+    who still heads a platoon cut at a link end."""
     now, max_size = params[0], params[5]
     none, leader, joining = roles[0], roles[1], roles[3]
     n = len(role)
@@ -360,12 +383,17 @@ def _candidates(
         if target > 0 and may_join[i] and size[target] < max_size:
             if pid[i] > 0:
                 size[pid[i]] -= 1
-            role[i], pid[i] = joining, target
+            role[i], pid[i], head[i] = joining, target, False
             join_since[i] = now
             size[target] += 1
         elif role[i] == none:
-            role[i], pid[i] = leader, counter[0]
+            role[i], pid[i], head[i] = leader, counter[0], False
             counter[0] += 1
             size[pid[i]] = 1
+    for i in range(n):  # a head leads, linked, behind its link's cut or a CAV of a platoon
+        if head[i]:
+            j = max(ahead[i], 0)
+            behind = cut[i] or (ahead[i] >= 0 and is_cav[j] and role[j] != none)
+            head[i] = role[i] == leader and linked[i] and behind
     for i in range(n):  # the sizes are exact counts: the ids in the lane are all that is set
         size[pid[i]] = 0

@@ -180,7 +180,7 @@ class EntryMixin:
 
     def _entry_lane(self, k: int, options: dict[int, tuple[float, float]]) -> int:
         """Lane for arrival k at the corridor start: an early exit enters on the right, a CAV on
-        its platooning lanes, anyone else where there is most room (ties: the rightmost)."""
+        dedicated platooning lanes, anyone else where there is most room (ties: the rightmost)."""
         dest = int(self.arrivals.destination[k])
         lanes = sorted(options)
         best = max(speed for speed, _ in options.values())
@@ -189,7 +189,7 @@ class EntryMixin:
         if dest != self._end_dest and self._dest_x[dest] <= (self.corridor.lanes + 1) * look:
             return near[0]
         is_cav = self.arrivals.vehicle_class[k] == VehicleClass.CAV
-        if is_cav and self.platoon_lanes:
+        if is_cav and self.platoon_lanes and self.config.lane_change.dedicated:
             mine = [lane for lane in lanes if lane in self.platoon_lanes]
             if mine:
                 return max(mine, key=lambda lane: (options[lane][1], lane))

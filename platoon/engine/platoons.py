@@ -35,7 +35,8 @@ class FormationMixin:
 
     def form_platoons(self, nb: Neighbours) -> None:
         """`update_formation` on each platooning lane, front first; in per-link mode the vehicle
-        ahead on another link does not count, so a platoon never spans a link end."""
+        ahead on another link does not count, so a platoon never spans a link end (the vehicle
+        behind the cut heads a new platoon, `link_head`)."""
         now = self.time_s
         if not self.platoon_lanes:
             return
@@ -54,12 +55,15 @@ class FormationMixin:
             spacing = nb.spacing_m[front]  # FAR_SPACING_M, own speed where none ahead
             ahead_v = nb.ahead_speed_mps[front]
             speed = v[front]
+            cut_off = None
             if per_link:  # the links of this lane's vehicles only
                 li = self.corridor.link_of(x[lo:hi])[::-1]
                 cut = np.flatnonzero(li[1:] != li[:-1]) + 1
                 if cut.size:
                     spacing, ahead_v = spacing.copy(), ahead_v.copy()
                     ahead[cut], spacing[cut], ahead_v[cut] = -1, FAR_SPACING_M, speed[cut]
+                    cut_off = np.zeros(k, bool)
+                    cut_off[cut] = True
             state = FormationState(
                 s["role"][front],
                 s["platoon_id"][front],
@@ -67,6 +71,7 @@ class FormationMixin:
                 s["retry_at_s"][front],
                 self._next_platoon_id,
                 self._platoon_sizes,
+                s["link_head"][front],
             )
             update_formation(
                 state,
@@ -80,5 +85,6 @@ class FormationMixin:
                 None if uniform else self.planner.time_gap_s(s["group"][front]),
                 s["link_mode"][front] == _COOPERATIVE,
                 compiled=True,
+                cut=cut_off,
             )
             self._next_platoon_id, self._platoon_sizes = state.next_platoon_id, state.sizes

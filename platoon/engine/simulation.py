@@ -115,7 +115,11 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         "link_sender",  #: the connected vehicle ahead a CAV listens to (0: none)
         "link_since",  #: the step from which it has
     )
-    _BOOLS = ("missed_exit", "in_contact")
+    _BOOLS = (
+        "missed_exit",
+        "in_contact",
+        "link_head",  #: heads a platoon cut at a link end (`formation`): keeps the controller
+    )
 
     def __init__(self, config: SimConfig) -> None:
         self.config = config
@@ -324,15 +328,16 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
         return nb
 
     def plan(self, nb: Neighbours) -> FloatArray:
-        """Every vehicle's constrained acceleration: humans and leaders by RPA, members and
-        joiners by the controller (joiners capped at the catch-up speed), CAVs on what they
-        perceive (V2V or radar) and degraded ones by the radar-only law."""
+        """Every vehicle's constrained acceleration: humans and leaders by RPA, members,
+        joiners and the heads of platoons cut at a link end by the controller (joiners capped
+        at the catch-up speed), CAVs on what they perceive (V2V or radar) and degraded ones by
+        the radar-only law."""
         s, m = self._v, self.model
         role, group = s["role"], s["group"]
         cap = np.where(role == _JOINING, self.catchup_speed_mps, m.road.free_speed_mps)
         cap = np.minimum(cap, s["seek_cap_mps"])
         spacing, ahead_v, ahead_a = nb.spacing_m, nb.ahead_speed_mps, nb.ahead_accel_mps2
-        controlled, hold = controlled_mask(role), nb.hold_speed_mps
+        controlled, hold = controlled_mask(role, s["link_head"]), nb.hold_speed_mps
         seen = self.perceive_cavs(nb)
         if seen is not None:
             rows, p = seen
@@ -427,7 +432,7 @@ class Simulation(EntryMixin, BookingMixin, V2vMixin, FormationMixin):
             s["fuel_drag_on_l"] = s["fuel_drag_on_l"] + rate_drag * dt
         s["delay_s"] = s["delay_s"] + delay_increment_s(v, m.road.free_speed_mps, dt)
         if self.config.record_trajectories:
-            error = np.where(
+            error = np.where(  # eq 11 of the members and joiners (a head is a leader)
                 controlled_mask(s["role"]),
                 spacing_error_m(
                     nb.spacing_m, v, m.road.jam_spacing_m, self.planner.time_gap_s(s["group"])

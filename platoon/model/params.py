@@ -6,6 +6,7 @@ Every default names its source: "[source]", "[assumed]" or "[derived]" as in mod
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -112,11 +113,11 @@ class Platooning:
     join_range_m: float = 150.0  #: a CAV joins a platoon whose tail is this close ahead [assumed]
     join_tolerance_m: float = 1.0  #: joined once the spacing error is within this [assumed]
     #: join only where the catch-up can close within `catchup_max_s` (`formation.join_reach_m`)
-    #: [option, not in the paper, whose rule is `False`: every CAV in range tries]
-    join_reach_check: bool = True
+    #: [option, not in the paper, whose rule is this default `False`: every CAV in range tries]
+    join_reach_check: bool = False
     #: after a join times out, the new leader waits this long before it tries again [option; the
-    #: paper's "else it leads" is inf: it leads from then on; today's default waits 6.5 s]
-    join_retry_s: float = 6.5
+    #: paper's "else it leads" is this default inf: it leads from then on]
+    join_retry_s: float = math.inf
     follower_steady_state: FollowerSteadyState = FollowerSteadyState.OFF
 
 

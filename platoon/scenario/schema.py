@@ -17,7 +17,7 @@ from typing import Any
 from platoon.behaviour.controller import CONTROLLERS
 from platoon.behaviour.degradation import Degradation
 from platoon.behaviour.lanechange import LANE_CHANGE_MODELS, MERGE_MODELS
-from platoon.behaviour.lanechange.base import LaneChange
+from platoon.behaviour.lanechange.base import CAV_LANES, LaneChange
 from platoon.behaviour.misbehaviour import Plausibility
 from platoon.comms.channel import Channel
 from platoon.comms.freshness import MAX_AGE_S, MAX_FUTURE_S
@@ -329,6 +329,8 @@ SPEC_LANE_CHANGE: dict[str, Spec] = {
     "yield_lookback": Num(_LC.yield_lookback, lo=0.0, hi=20.0, integer=True),
     "model": named(_LC.model, LANE_CHANGE_MODELS),
     "merging": named(_LC.merging, MERGE_MODELS),
+    "cav_lanes": named(_LC.cav_lanes, CAV_LANES),
+    "platooning_lane_bias_mps2": Num(_LC.platooning_lane_bias_mps2, lo=-5.0, hi=5.0),
 }
 
 # ---- V2X: the radio, the radar, degradation, plausibility (platoon.comms, platoon.behaviour) ---

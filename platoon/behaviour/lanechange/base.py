@@ -19,9 +19,9 @@ Safety (all must hold, else no change):
   v^2 <= v_lead^2 + 2 B (s - s_j) for v >= B dt and a little stricter below;
 - a minimum bumper gap to both.
 
-Mandatory changes (merge from an acceleration lane, move right for an exit, a CAV towards its
-platooning lanes) skip the incentive but never the safety criterion. A merge that finds no gap
-is helped by cooperative yielding (Hidas 2005, `platoon.behaviour.lanechange.merging`): a lane-0
+Mandatory changes (merge from an acceleration lane, move right for an exit, and with dedicated
+platooning lanes a CAV towards them) skip the incentive but never the safety criterion. A merge
+that finds no gap is helped by cooperative yielding (Hidas 2005, `lanechange.merging`): a lane-0
 vehicle behind takes the merging vehicle as a virtual leader until the gap passes these tests.
 At most one change per vehicle per step; no two vehicles into the same gap (`resolve_conflicts`).
 """
@@ -83,6 +83,23 @@ class LaneChange:
     model: str = "mobil"
     #: the merging model, by its name in `MERGE_MODELS` ("none": no yielding)
     merging: str = "cooperative"
+    #: how CAVs treat the platooning lanes. "free", the paper's reading (p. 10: platooning "is
+    #: activated" on the configuration's lanes): CAVs enter and change lanes by this model like
+    #: everyone else, platoon while on those lanes and drive as class 1 elsewhere. "dedicated":
+    #: CAVs enter on, move to and keep to them (the project's earlier policy) [option]
+    cav_lanes: str = "free"
+    #: a CAV's added incentive (m/s^2) to move into the platooning lanes, and the same against
+    #: leaving them (0: none, as the paper states none) [option]
+    platooning_lane_bias_mps2: float = 0.0
+
+    @property
+    def dedicated(self) -> bool:
+        """CAVs are held to the platooning lanes (`cav_lanes` "dedicated")."""
+        return self.cav_lanes == "dedicated"
+
+
+#: the values of `LaneChange.cav_lanes`, the default first
+CAV_LANES = ("free", "dedicated")
 
 
 def mobil_incentive_mps2(

@@ -11,7 +11,7 @@ import numpy as np
 from platoon.behaviour.lanechange.base import IntArray, LaneContext
 from platoon.model.jit import kernel
 from platoon.road.traffic import Columns, Neighbours
-from platoon.types import Role
+from platoon.types import controlled_mask
 
 
 class NoMerging:
@@ -51,7 +51,10 @@ class CooperativeMerging:
           stays within the guard), so the yield itself is safe;
         - following it over MOBIL's horizon takes no more than b_safe (KTH 2007 eq 1, the same
           limit as for the new follower of a lane change): Hidas's acceptable deceleration;
-        - it is not a platoon follower or joiner (those keep to their controller).
+        - a platoon follower or joiner may yield too: its controller then keeps its spacing
+          behind the merging vehicle, which opens the gap, and once that vehicle is in, the
+          member has left its platoon (formation splits at a car that cut in) and leads the
+          members behind it.
         The yielder's acceleration is then the smaller of its planner's acceleration behind the
         real leader and behind the virtual one (Hidas: the minimum of both car-following
         accelerations), given by substituting the virtual leader in its view of what is ahead
@@ -82,8 +85,6 @@ class CooperativeMerging:
                 b,
                 dt,
                 lc.yield_lookback,
-                _FOLLOWER,
-                _JOINING,
                 0.25 * (b * dt) ** 2,
                 2.0 * b,
             ]
@@ -98,7 +99,6 @@ class CooperativeMerging:
             x,
             v,
             lane,
-            s["role"],
             ids,
             c.ramp_start_m,
             prev_f,
@@ -115,6 +115,8 @@ class CooperativeMerging:
         )
         k = int(counts[2])
         r_c, f_c, sp_c = cand[1, :k], cand[2, :k], spacing[:k]
+        # the controller drives a yielding member (`controlled_mask`), the RPA everyone else
+        ctrl = controlled_mask(s["role"], s.get("link_head"))
         # Following it over MOBIL's horizon takes no more than b_safe (Hidas's acceptable
         # deceleration, KTH 2007 eq 1), for each candidate that passed the other tests.
         a_horizon = ctx.horizon_planner.accel(
@@ -123,7 +125,7 @@ class CooperativeMerging:
             sp_c,
             v[r_c],
             a[r_c],
-            np.zeros(k, bool),
+            ctrl[f_c],
             np.minimum(v_f, s["seek_cap_mps"][f_c]),
         ).accel_mps2
         n_pairs = kernel(_choose, ctx.planner.compiled)(
@@ -135,13 +137,13 @@ class CooperativeMerging:
         self.pairs = (ids[f], ids[r])
         self.yields += n_pairs
         # Where the virtual leader binds harder, it is what the yielder sees ahead.
-        no = np.zeros(n_pairs, bool)
+        on = ctrl[f]
         cap = np.minimum(v_f, s["seek_cap_mps"][f])
         sp = x[r] - x[f] - behind_m
         real = ctx.planner.accel(
-            group[f], v[f], nb.spacing_m[f], nb.ahead_speed_mps[f], nb.ahead_accel_mps2[f], no, cap
+            group[f], v[f], nb.spacing_m[f], nb.ahead_speed_mps[f], nb.ahead_accel_mps2[f], on, cap
         ).accel_mps2
-        virtual = ctx.planner.accel(group[f], v[f], sp, v[r], a[r], no, cap).accel_mps2
+        virtual = ctx.planner.accel(group[f], v[f], sp, v[r], a[r], on, cap).accel_mps2
         yields_to = np.full(n, -1, np.int64)
         yields_to[f] = r
         bind = virtual < real
@@ -161,14 +163,10 @@ class CooperativeMerging:
         )
 
 
-_FOLLOWER, _JOINING = int(Role.FOLLOWER), int(Role.JOINING)  # (enum lookups cost per step)
-
-
 def _candidates(
     x: Any,
     v: Any,
     lane: Any,
-    role: Any,
     ids: Any,
     ramp_start: Any,
     prev_f: Any,
@@ -184,16 +182,15 @@ def _candidates(
     counts: Any,
 ) -> None:
     """The yields that go on (last step's pairs, by id: the ramp vehicle still ahead on its
-    ramp, the yielder in lane 0 and not a platoon follower or joiner) into `pairs`; then for
-    each merging vehicle without one, in table order, its candidate yielders (the lag vehicle
-    of lane 0, rows lo..hi, then the next ones back) that are not platoon followers or joiners,
-    not yielding already, with the virtual spacing >= s_j in which full braking stays within
-    the guard (`guard.can_brake_fully`): (its index, its row, the yielder's row) into `cand`,
-    the virtual spacing into `spacing`. `counts`: yields going on, merging vehicles,
-    candidates."""
+    ramp, the yielder in lane 0) into `pairs`; then for each merging vehicle without one, in
+    table order, its candidate yielders (the lag vehicle of lane 0, rows lo..hi, then the next
+    ones back) that are not yielding already, with the virtual spacing >= s_j in which full
+    braking stays within the guard (`guard.can_brake_fully`): (its index, its row, the
+    yielder's row) into `cand`, the virtual spacing into `spacing`. `counts`: yields going on,
+    merging vehicles, candidates."""
     merge_after, behind_m, sj, b, dt = params[0], params[1], params[2], params[3], params[4]
-    lookback, follower, joining = int(params[5]), params[6], params[7]
-    k4, two_b = params[8], params[9]  # 0.25 (B dt)^2 and 2 B, as `guard.safe_speed_mps` has them
+    lookback = int(params[5])
+    k4, two_b = params[6], params[7]  # 0.25 (B dt)^2 and 2 B, as `guard.safe_speed_mps` has them
     virtual = len(w) > 0
     n = len(x)
     served, busy = np.zeros(n, np.bool_), np.zeros(n, np.bool_)
@@ -207,7 +204,7 @@ def _candidates(
                 r = q
         if f < 0 or r < 0:
             continue
-        if lane[f] == 0 and lane[r] < 0 and x[r] > x[f] and role[f] not in (follower, joining):
+        if lane[f] == 0 and lane[r] < 0 and x[r] > x[f]:
             pairs[0, m], pairs[1, m] = f, r
             served[r], busy[f] = True, True
             m += 1
@@ -228,7 +225,7 @@ def _candidates(
             if f < lo:
                 break
             sp = x[r] - x[f] - behind_m
-            if role[f] == follower or role[f] == joining or busy[f] or not sp >= sj:
+            if busy[f] or not sp >= sj:
                 continue
             wf = w[f] if virtual else v[f]
             room = (sp - adv[f] if virtual else sp - 0.0) - sj + v[r] * v[r] / two_b

@@ -1,5 +1,6 @@
 """MOBIL lane changing (Kesting, Treiber & Helbing 2007) with mandatory merges and exits, the
-CAV lane policy, and the project's no-collision test (see `base` for the rules and sources).
+CAVs' lane choice (free with a bias, or dedicated platooning lanes), and the project's
+no-collision test (see `base` for the rules and sources).
 
 The rules for each vehicle are three kernels (`_requests`, `_candidates`, `_decide`; compiled
 in the engine, `platoon.model.jit`) around three calls of the motion planner. Each line of a
@@ -49,7 +50,7 @@ class Mobil:
                 lc.merge_after_m,
                 len(c.off_ramps),  # the END destination
                 min(lanes_p) if lanes_p else 0,  # the lowest platooning lane
-                bool(lanes_p),
+                bool(lanes_p) and lc.dedicated,  # CAVs held to the platooning lanes
                 c.lanes,
                 max(round(lc.check_interval_s / m.step_s), 1),  # discretionary: every this
                 0.0,
@@ -173,6 +174,12 @@ class Mobil:
                 lc.seek_speed_delta_mps,
             ]
         )
+        # A CAV's bias into the platooning lanes (+1 into them, -1 out of them, else 0).
+        toward = np.zeros(k)
+        if lanes_p and lc.platooning_lane_bias_mps2 != 0.0:
+            here, there = np.isin(lane[i], lanes_p), np.isin(target, lanes_p)
+            toward = np.where(s["vehicle_class"][i] == _CAV, there.astype(float) - here, 0.0)
+            toward *= lc.platooning_lane_bias_mps2
         kernel(_decide, on)(
             i,
             nl,
@@ -185,6 +192,7 @@ class Mobil:
             a_n_step,
             v,
             weights,
+            toward,
             safe,
             incentive,
             go,
@@ -224,7 +232,7 @@ def _requests(
     target: Any,
 ) -> int:
     """Each vehicle's lane-change requests: mandatory (merge from an acceleration lane, move
-    right for an exit, a CAV towards its platooning lanes) or discretionary (its turn, every
+    right for an exit, a CAV towards dedicated platooning lanes) or discretionary (its turn, every
     `rules[8]` steps from `turn_of`, and free to move). Written to `rows`, `to_left`,
     `mandatory`, `target` (2 x vehicles long): the left requests, then the right ones, each in
     table order. Returns how many."""
@@ -412,13 +420,15 @@ def _decide(
     a_n_step: Any,
     v: Any,
     weights: Any,
+    toward: Any,
     safe: Any,
     incentive: Any,
     go: Any,
     seek_cap: Any,
 ) -> None:
     """Each request's incentive (`base.mobil_incentive_mps2`: a_n = a_n' without a new
-    follower, a_o = a_o' without an old one), KTH 2007 eq 1 for the new follower, whether it
+    follower, a_o = a_o' without an old one; plus `toward`, a CAV's platooning-lane bias),
+    KTH 2007 eq 1 for the new follower, whether it
     goes (`base.wants_change` for the discretionary ones), and for an exit without a safe gap
     the speed cap that lets it drift back along the target lane (the vehicle behind there,
     else the one ahead, sets the pace)."""
@@ -436,6 +446,8 @@ def _decide(
         a_n = a_now[nf[r]] if nf[r] >= 0 else a_n_new
         a_o = a_now[of[r]] if of[r] >= 0 else a_o_new
         inc = (a_c_new - a_now[c]) + politeness * ((a_n_new - a_n) + (a_o_new - a_o))
+        if toward[r] != 0.0:
+            inc += toward[r]
         ok = safe[r] and (nf[r] < 0 or a_n_step[r] >= min_decel)
         wants = inc > threshold + (bias if to_left[r] else -bias)
         g = ok and (mandatory[r] or wants)
