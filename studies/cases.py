@@ -25,6 +25,11 @@ SEEDS_TABLE3 = 3  #: the paper's Table 3: "three different seeds"
 SEEDS_TABLE4 = 6  #: the paper's Table 4: "six different seeds"
 QUICK_SEEDS = 2
 DRAG_BOTH: tuple[bool, ...] = (False, True)
+#: a study's lane reading (`LaneChange.cav_lanes`), as its outputs name it
+LANE_READING = {
+    "free": "CAVs choose lanes freely and platoon on the platooning lanes (the paper's reading)",
+    "dedicated": "CAVs keep to the platooning lanes (dedicated lanes)",
+}
 
 #: The paper's Table 3 (means; % change vs no platooning), for comparison in the Markdown.
 PAPER_TABLE3: dict[str, tuple[float, ...]] = {

@@ -4,7 +4,7 @@ market-penetration sweep), and `platoon study check` (`studies.check`).
     platoon study table3|table4 [--quick] [--seeds N] [--first-seed K] [--out DIR]
                                 [--scenario PATH] [--workers N] [--merge-with DIR]
                                 [--penetrations 0,50,100] [--drag both|off|on] [--no-progress]
-                                [--scheduler ADDRESS]
+                                [--scheduler ADDRESS] [--cav-lanes free|dedicated]
     platoon study check [--scenario S] [--samples E:1 none:2] [--cav-share 0.5] [--duration-s D]
 
 A study runs a corridor scenario (`scenarios/corridor_study.yaml`, or `corridor_quick.yaml` for
@@ -22,9 +22,11 @@ import json
 import sys
 import tempfile
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from platoon.behaviour.lanechange.base import CAV_LANES
 from platoon.engine import PAPER_CONFIGURATIONS
 from platoon.errors import ScenarioError, UsageError
 from platoon.scenario import load
@@ -106,6 +108,10 @@ def build_parser(prog: str = "platoon study") -> argparse.ArgumentParser:
         default="both",
         help="fuel.drag_reduction setting(s) to run (default both)",
     )
+    p.add_argument("--cav-lanes", choices=CAV_LANES,
+                   help="how CAVs treat the platooning lanes: free (the paper's reading: they "
+                   "choose lanes as everyone does and platoon while there) or dedicated (they "
+                   "keep to them); default the scenario's lane_change.cav_lanes")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return p
 
@@ -129,6 +135,8 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
             base = load(scenario)
         except ScenarioError as exc:
             raise UsageError(f"scenario {scenario}: {exc}") from None
+        if args.cav_lanes is not None:
+            base = replace(base, lane_change=replace(base.lane_change, cav_lanes=args.cav_lanes))
         if args.penetrations is not None and args.study != "table4":
             raise UsageError("--penetrations: only for table4")
         if args.scheduler is not None and args.workers is not None:
@@ -144,7 +152,9 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
                 raise UsageError(f"--merge-with: {exc}") from None
         drag = {"both": DRAG_BOTH, "off": (False,), "on": (True,)}[args.drag]
         out = args.out or ROOT / "recordings" / "studies" / (
-            args.study + ("_quick" if args.quick else "")
+            args.study
+            + ("_dedicated" if base.lane_change.dedicated else "")
+            + ("_quick" if args.quick else "")
         )
         try:  # before a long study, not after it
             Path(out).mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ import numpy as np
 
 from platoon.metrics import MEASURES
 from studies.cases import (
+    LANE_READING,
     PAPER_FITS,
     PAPER_TABLE3,
     PAPER_TABLE3_CHANGE,
@@ -67,6 +68,8 @@ def markdown(study: Study) -> str:
         "all vehicles that completed their trip, averaged over the seeds; % change against the "
         f"first column (negative = reduction).",
     ]
+    reading = LANE_READING.get(study.cav_lanes, study.cav_lanes)
+    lines.append(f"Lane reading `{study.cav_lanes}`: {reading}.")
     if study.kind == "table3":
         lines.append(f"Market penetration {100.0 * study.cases[0].penetration:g} %.")
     tables = {d: table(study, d) for d in study.drag}

@@ -314,6 +314,7 @@ def _study(
         runs=runs,
         workers=n_workers,
         wall_s=time.perf_counter() - started,
+        cav_lanes=config.lane_change.cav_lanes,
     )
 
 

@@ -54,6 +54,9 @@ class Study:
     runs: tuple[RunResult, ...]
     workers: int = field(default=1, compare=False)
     wall_s: float = field(default=0.0, compare=False)
+    #: how its CAVs treat the platooning lanes (`LaneChange.cav_lanes`: "free", the paper's
+    #: reading, or "dedicated")
+    cav_lanes: str = "free"
 
     def run_of(self, case_index: int, seed: int, drag: bool) -> RunResult:
         """The run of one case, seed and drag switch."""
@@ -79,17 +82,20 @@ def load_study(path: str | Path) -> Study:
             runs.append(RunResult(task=Task(t["case_index"], Case(**t["case"]), t["seed"],
                                             t["drag_reduction"]), **r))  # fmt: skip
         return Study(d["kind"], d["scenario"], cases, tuple(d["seeds"]), tuple(d["drag"]),
-                     tuple(runs), d["workers"], d["wall_s"])  # fmt: skip
+                     tuple(runs), d["workers"], d["wall_s"],
+                     str(d.get("cav_lanes", "free")))  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ValueError(f"{path}: not a study written by `platoon study` ({exc})") from None
 
 
 def merge_studies(a: Study, b: Study) -> Study:
     """One study from two runs of the same study on different seeds (ValueError otherwise)."""
-    if (a.kind, a.cases, a.drag, Path(a.scenario).name) != (
-        b.kind, b.cases, b.drag, Path(b.scenario).name
+    if (a.kind, a.cases, a.drag, Path(a.scenario).name, a.cav_lanes) != (
+        b.kind, b.cases, b.drag, Path(b.scenario).name, b.cav_lanes
     ):  # fmt: skip
-        raise ValueError("not the same study (kind, cases, drag switches and scenario must match)")
+        raise ValueError(
+            "not the same study (kind, cases, drag switches, scenario and lane reading must match)"
+        )
     if set(a.seeds) & set(b.seeds):
         raise ValueError(f"seeds overlap: {sorted(set(a.seeds) & set(b.seeds))}")
     return replace(

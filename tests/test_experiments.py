@@ -213,3 +213,28 @@ def test_a_study_grows_seed_by_seed() -> None:
         merge_studies(first, first)
     with pytest.raises(ValueError, match="not the same study"):
         merge_studies(first, replace(second, kind="table4"))
+    with pytest.raises(ValueError, match="not the same study"):
+        merge_studies(first, replace(second, cav_lanes="dedicated"))
+
+
+def test_the_report_sets_the_dedicated_lane_variant_beside_the_default(tmp_path: Path) -> None:
+    """Issue 11: both lane readings in one document, each from its own study.json, and the
+    discussion may quote either (`t3.` and `t3d.`)."""
+    free = hand_study()
+    dedicated = replace(free, cav_lanes="dedicated", runs=tuple(
+        replace(r, travel_time_s=2 * r.travel_time_s) for r in free.runs))  # fmt: skip
+    args = []
+    for name, study in (("table3", free), ("table3_dedicated", dedicated)):
+        (tmp_path / name).mkdir()
+        save_study(study, tmp_path / name / "study.json")
+        args += [f"--{name.replace('_', '-')}", str(tmp_path / name)]
+    assert load_study(tmp_path / "table3_dedicated" / "study.json").cav_lanes == "dedicated"
+    discussion = tmp_path / "discussion.md"
+    discussion.write_text("{{t3.E.travel_time_s}} s free, {{t3d.E.travel_time_s}} s dedicated\n")
+    out = tmp_path / "results.md"
+    assert report_main([*args, "--discussion", str(discussion), "--out", str(out)]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "967.5 s free, 1935.0 s dedicated" in text
+    assert "configurations A-E; CAVs choose lanes freely" in text
+    assert "configurations A-E; CAVs keep to the platooning lanes" in text
+    assert "| table3 (free) |" in text and "| table3 (dedicated) |" in text
