@@ -13,10 +13,12 @@ What is written (`export_corridor`), from a `SimConfig`:
   ours are booked there). Main lane k (0 = rightmost) is SUMO lane k (+1 on an `_acc` edge).
   Edge lengths are set exactly and the network has no internal (junction) lanes, which would
   add about 8 m per node to every route (3051 m instead of 3000 m on corridor_small).
-- **platooning lanes**: simpla has no lane option, so the configuration's platooning lanes are
-  expressed as lane permissions: CAVs (vClass `custom1`) may not use the main lanes outside the
-  platooning lanes, except on the links where they must (a link with an on-ramp, where they merge
-  in, and a link ending in an off-ramp, where they leave from lane 0).
+- **platooning lanes**: simpla has no lane option. With dedicated platooning lanes
+  (`lane_change.cav_lanes: dedicated`) they are expressed as lane permissions: CAVs (vClass
+  `custom1`) may not use the main lanes outside the platooning lanes, except on the links where
+  they must (a link with an on-ramp, where they merge in, and a link ending in an off-ramp, where
+  they leave from lane 0). In the paper's reading (the default) CAVs use every lane, and simpla
+  forms platoons on any of them.
 - **demand**: the very arrivals of our engine (`platoon.road.corridor.draw_arrivals` with the
   scenario's seed, OD table, penetration and `demand.until_s`), one `<vehicle>` each with the same
   id (`v<id>`), origin, destination and class, so both systems see identical demand. A vehicle
@@ -120,7 +122,11 @@ def export_corridor(
     net = write_network(config, out, tools)
     t = sumo_types(config, cav_tau_s)
     use_simpla = platoons(config)
-    restrict = use_simpla and 0 < len(config.policy.platooning_lanes(c.lanes)) < c.lanes
+    restrict = (
+        use_simpla
+        and config.lane_change.dedicated
+        and 0 < len(config.policy.platooning_lanes(c.lanes)) < c.lanes
+    )
 
     until = min(config.duration_s, config.demand_until_s)
     arr = draw_arrivals(c, config.od, config.cav_share, until, config.seed, config.poisson)

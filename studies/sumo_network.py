@@ -1,7 +1,7 @@
 """The corridor as a SUMO network: plain XML nodes, edges and connections, built by `netconvert`.
 
 One edge per link (`L<i>`), an acceleration-lane edge `L<i>_acc` where an on-ramp joins, a
-one-lane edge per off-ramp, and the platooning lanes as lane permissions (the choices:
+one-lane edge per off-ramp, and dedicated platooning lanes as lane permissions (the choices:
 `studies.sumo_export`); `route_edges` gives the edges of an origin-destination route.
 """
 
@@ -72,7 +72,12 @@ def write_network(config: SimConfig, out_dir: Path, tools: SumoTools) -> Path:
     v_f = config.model.road.free_speed_mps
     edges = _main_edges(c)
     platoon_lanes = set(config.policy.platooning_lanes(c.lanes))
-    restrict = platoons(config) and platoon_lanes and len(platoon_lanes) < c.lanes
+    restrict = (
+        platoons(config)
+        and config.lane_change.dedicated
+        and platoon_lanes
+        and len(platoon_lanes) < c.lanes
+    )
     must_use_right = {r.link for r in c.on_ramps} | {o.link for o in c.off_ramps}
 
     nodes = ET.Element("nodes")

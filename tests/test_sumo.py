@@ -35,7 +35,12 @@ def _short(penetration: float, until_s: float = 60.0, duration_s: float = 200.0)
 
 
 def test_network_builds_with_netconvert(tmp_path: Path) -> None:
-    export = export_corridor(_short(0.5), tmp_path)
+    config = _short(0.5)
+    free = export_corridor(config, tmp_path / "free")  # the paper's reading: no permissions
+    net = ET.parse(free.net).getroot()
+    assert not [ln for ln in net.iter("lane") if CAV_VCLASS in ln.get("disallow", "")]
+    dedicated = replace(config, lane_change=replace(config.lane_change, cav_lanes="dedicated"))
+    export = export_corridor(dedicated, tmp_path)
     net = ET.parse(export.net).getroot()
     edges = {e.get("id"): e for e in net.iter("edge") if e.get("function") != "internal"}
     assert set(edges) == {"L0", "L1_acc", "L1", "L2", "L3", "L4", "L5", "off3"}
@@ -54,7 +59,7 @@ def test_network_builds_with_netconvert(tmp_path: Path) -> None:
     assert ("L0", "0", "L1_acc", "1") in cons and ("L1_acc", "1", "L1", "0") in cons
     # the off-ramp leaves from main lane 0 only
     assert [c for c in cons if c[2] == "off3"] == [("L3", "0", "off3", "0")]
-    # configuration E: CAVs keep off lane 0 except on the ramp links (1 and 3)
+    # configuration E on dedicated lanes: CAVs keep off lane 0 except on the ramp links (1, 3)
     for edge, banned in (("L0", True), ("L2", True), ("L1", False), ("L3", False)):
         disallow = lanes[edge][0].get("disallow", "")
         assert (CAV_VCLASS in disallow) is banned, edge
