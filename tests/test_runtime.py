@@ -214,8 +214,11 @@ def test_hardware_in_the_loop_real_time_with_delayed_v2v_is_safe(tmp_path: Path)
     assert roles[2] > 0  # followers: the platoon formed
 
 
-def test_no_datagram_leaves_loopback(tmp_path: Path) -> None:
-    """strace every process of a run: every address anything is sent to is on loopback."""
+@pytest.mark.parametrize("discovery", [[], ["--discovery-server"]], ids=["simple", "server"])
+def test_no_datagram_leaves_loopback(tmp_path: Path, discovery: list[str]) -> None:
+    """strace every process of a run: every address anything is sent to is on loopback, with
+    Fast DDS's simple discovery and with its discovery server (`tools.discovery`), through
+    which the recorder still finds every vehicle's topics."""
     import re
     import shutil
     import subprocess
@@ -250,6 +253,7 @@ def test_no_datagram_leaves_loopback(tmp_path: Path) -> None:
             "--out",
             str(tmp_path / "runs"),
             "--no-render",
+            *discovery,
         ],
         cwd=ROOT,
         env=ros_env(),
@@ -264,6 +268,21 @@ def test_no_datagram_leaves_loopback(tmp_path: Path) -> None:
     assert v4, "no IPv4 traffic seen at all: the trace is not what this test thinks"
     outside = {a for a in v4 if not a.startswith("127.")} | {a for a in v6 if a != "::1"}
     assert not outside, f"traffic to {sorted(outside)}"
+    from mcap.reader import make_reader
+
+    (recording,) = (tmp_path / "runs").glob("*/run.mcap")
+    with recording.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    counts: dict[str, int] = {}
+    topics: dict[str, int] = {}
+    for channel_id, n in summary.statistics.channel_message_counts.items():
+        kind = summary.channels[channel_id].topic.rsplit("/", 1)[-1]
+        counts[kind] = counts.get(kind, 0) + n
+        topics[kind] = topics.get(kind, 0) + 1
+    # every CAV's parameters, and its beacon and sensing at every step it drove
+    assert topics["beacon"] == topics["sensing"] == topics["params"] >= 2, topics
+    assert counts["beacon"] == counts["sensing"] > counts["state"] > 0, counts
 
 
 def test_replayed_recording_drives_a_fresh_cav_node_to_the_same_outputs(

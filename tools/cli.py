@@ -177,9 +177,10 @@ def run_arguments(argv: list[str]) -> argparse.Namespace:
     not_for: dict[str, tuple[str, ...]] = {
         "--timeout-s": ("embedded",),  # no node to wait for
         "--cavs-per-process": ("embedded",),  # no CAV processes
+        "--discovery-server": ("embedded",),  # no DDS
     }
     for flag, modes in not_for.items():
-        if getattr(args, flag[2:].replace("-", "_")) is not None and args.mode in modes:
+        if getattr(args, flag[2:].replace("-", "_")) not in (None, False) and args.mode in modes:
             allowed = [m for m in MODES if m not in modes]
             raise UsageError(f"{flag}: not for --mode {args.mode} (only {' or '.join(allowed)})")
     args.timeout_s = 10.0 if args.timeout_s is None else args.timeout_s
@@ -255,6 +256,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         keys=args.keys,
         secure=not args.insecure,
         attack=args.attack,
+        discovery_server=args.discovery_server,
     )
     final, summary = execute(request)
     print(report(final, summary))
@@ -365,8 +367,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--attack",
         metavar="ARGS",
         default="",
-        help='lockstep, realtime: start `platoon attack ARGS` on the run\'s domain (e.g. '
+        help="lockstep, realtime: start `platoon attack ARGS` on the run's domain (e.g. "
         '"--class 2 --target 4 --insider")',
+    )
+    run.add_argument(
+        "--discovery-server",
+        action="store_true",
+        help="lockstep, realtime: start Fast DDS's discovery server on 127.0.0.1 and make every "
+        "node its client (for runs of more than about 100 processes)",
     )
     run.add_argument("--no-render", action="store_true", help="skip the Rerun .rrd")
     run.add_argument(

@@ -91,10 +91,19 @@ class Launch:
         self.env.setdefault("PYTHONUNBUFFERED", "1")
         self.log_dir.mkdir(parents=True, exist_ok=True)
 
-    def start(self, name: str, args: Sequence[str], *, essential: bool) -> Child:
-        """Start `python -m tools.cli ARGS` as a child."""
-        child = Child(name, [sys.executable, "-m", "tools.cli", *args], essential)
-        child.start(self.env, self.log_dir, self.pass_fds)
+    def start(
+        self,
+        name: str,
+        args: Sequence[str],
+        *,
+        essential: bool,
+        env: dict[str, str] | None = None,
+        program: Sequence[str] = (sys.executable, "-m", "tools.cli"),
+    ) -> Child:
+        """Start `python -m tools.cli ARGS` (or `program ARGS`) as a child, its environment the
+        launch's with `env` on top."""
+        child = Child(name, [*program, *args], essential)
+        child.start({**self.env, **(env or {})}, self.log_dir, self.pass_fds)
         self.children.append(child)
         return child
 

@@ -33,6 +33,7 @@ from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
 from platoon.metrics import format_table
 from platoon.scenario import parse
 from platoon.security import COORDINATOR, WORLD, create_authority, vehicle_principal
+from tools.discovery import start_discovery_server
 from tools.isolation import DomainClaim, claim_domain
 from tools.launcher import Child, Launch
 from tools.runfile_writer import METADATA_YAML
@@ -52,6 +53,7 @@ class RunRequest:
     keys: Path | None = None  #: the run's key directory; None: a fresh one (see `secure`)
     secure: bool = True  #: sign and verify every message that carries authority
     attack: str = ""  #: arguments of a `platoon attack` node to start on the run's domain
+    discovery_server: bool = False  #: Fast DDS's discovery server on loopback (`discovery`)
 
 
 def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
@@ -171,6 +173,9 @@ def _distributed(
     keys_dir = request.keys if made_keys is None else made_keys / "keys"
     keys = ["--keys", str(keys_dir)] if request.secure else []
     try:
+        recorder_env: dict[str, str] = {}
+        if request.discovery_server:
+            recorder_env = start_discovery_server(launch, claim.domain_id)
         recorder = launch.start(
             "recorder",
             [
@@ -180,6 +185,7 @@ def _distributed(
                 "--lockstep" if request.mode == "lockstep" else "--realtime",
             ],
             essential=True,
+            env=recorder_env,
         )
         if not launch.wait_for_line(recorder, "recorder: ready", 30.0):
             raise RunFailedError(f"the recorder did not start: {launch.reason(recorder)}")
