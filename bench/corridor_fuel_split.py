@@ -2,6 +2,7 @@
 split by vehicle class and platoon role, and the fuel of the acceleration (P > 0 above cruise).
 
     ./dev exec python bench/corridor_fuel_split.py scenarios/corridor_study.yaml --config none E
+        [--mpr 0.5] [--seed 1] [--cav-lanes free|dedicated]
 
 Splits: HUMAN, CAV outside platoons, platoon LEADER, FOLLOWER, JOINING (catching up); per group
 L, veh-h, veh-km, L/100 km, mean speed and mean |accel|, and the fuel share burnt while
@@ -81,8 +82,11 @@ def main() -> None:
     p.add_argument("--config", nargs="+", default=["none", "E"])
     p.add_argument("--mpr", type=float, default=None)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--cav-lanes", choices=("free", "dedicated"), help="the lane reading")
     args = p.parse_args()
     base = load(args.scenario)
+    if args.cav_lanes is not None:
+        base = replace(base, lane_change=replace(base.lane_change, cav_lanes=args.cav_lanes))
     for name in args.config:
         cfg = replace(
             base, seed=args.seed, policy=PAPER_CONFIGURATIONS[name], book_both_fuels=True
