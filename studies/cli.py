@@ -4,7 +4,7 @@ market-penetration sweep), and `platoon study check` (`studies.check`).
     platoon study table3|table4 [--quick] [--seeds N] [--first-seed K] [--out DIR]
                                 [--scenario PATH] [--workers N] [--merge-with DIR]
                                 [--penetrations 0,50,100] [--drag both|off|on] [--no-progress]
-                                [--scheduler ADDRESS] [--cav-lanes free|dedicated]
+                                [--scheduler ADDRESS] [--cav-lanes free|dedicated|both]
     platoon study check [--scenario S] [--samples E:1 none:2] [--cav-share 0.5] [--duration-s D]
 
 A study runs a corridor scenario (`scenarios/corridor_study.yaml`, or `corridor_quick.yaml` for
@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from platoon.behaviour.lanechange.base import CAV_LANES
-from platoon.engine import PAPER_CONFIGURATIONS
+from platoon.engine import PAPER_CONFIGURATIONS, SimConfig
 from platoon.errors import ScenarioError, UsageError
 from platoon.scenario import load
 from studies.cases import (
@@ -44,7 +44,7 @@ from studies.cases import (
 from studies.check import check, report
 from studies.outputs import markdown, write_outputs
 from studies.runner import configuration_study, penetration_sweep
-from studies.study import load_study, merge_studies
+from studies.study import Study, load_study, merge_studies
 
 
 class _Parser(argparse.ArgumentParser):
@@ -108,10 +108,11 @@ def build_parser(prog: str = "platoon study") -> argparse.ArgumentParser:
         default="both",
         help="fuel.drag_reduction setting(s) to run (default both)",
     )
-    p.add_argument("--cav-lanes", choices=CAV_LANES,
+    p.add_argument("--cav-lanes", choices=(*CAV_LANES, "both"),
                    help="how CAVs treat the platooning lanes: free (the paper's reading: they "
-                   "choose lanes as everyone does and platoon while there) or dedicated (they "
-                   "keep to them); default the scenario's lane_change.cav_lanes")  # fmt: skip
+                   "choose lanes as everyone does and platoon while there), dedicated (they "
+                   "keep to them), or both (one study each; the dedicated one's outputs in "
+                   "OUT_dedicated); default the scenario's lane_change.cav_lanes")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     return p
 
@@ -127,7 +128,8 @@ def _sample(text: str) -> tuple[str, int]:
 
 
 def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
-    """Run a study and write its outputs; prints the Markdown and the output folder."""
+    """Run a study (once per lane reading with `--cav-lanes both`) and write its outputs;
+    prints the Markdown and the output folder of each."""
     try:
         args = build_parser(prog).parse_args(list(argv))
         scenario = args.scenario or (QUICK_SCENARIO if args.quick else STUDY_SCENARIO)
@@ -135,12 +137,15 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
             base = load(scenario)
         except ScenarioError as exc:
             raise UsageError(f"scenario {scenario}: {exc}") from None
-        if args.cav_lanes is not None:
-            base = replace(base, lane_change=replace(base.lane_change, cav_lanes=args.cav_lanes))
         if args.penetrations is not None and args.study != "table4":
             raise UsageError("--penetrations: only for table4")
         if args.scheduler is not None and args.workers is not None:
             raise UsageError("--workers: not with --scheduler (the cluster's workers run it)")
+        readings = [base.lane_change.cav_lanes] if args.cav_lanes is None else [args.cav_lanes]
+        if args.cav_lanes == "both":
+            if args.merge_with is not None:
+                raise UsageError("--merge-with: not with --cav-lanes both (merge each reading)")
+            readings = list(CAV_LANES)
         default_seeds = SEEDS_TABLE3 if args.study == "table3" else SEEDS_TABLE4
         n_seeds = args.seeds or (QUICK_SEEDS if args.quick else default_seeds)
         seeds = tuple(range(args.first_seed, args.first_seed + n_seeds))
@@ -151,56 +156,77 @@ def study_main(argv: Sequence[str], prog: str = "platoon study") -> int:
             except ValueError as exc:
                 raise UsageError(f"--merge-with: {exc}") from None
         drag = {"both": DRAG_BOTH, "off": (False,), "on": (True,)}[args.drag]
-        out = args.out or ROOT / "recordings" / "studies" / (
-            args.study
-            + ("_dedicated" if base.lane_change.dedicated else "")
-            + ("_quick" if args.quick else "")
-        )
-        try:  # before a long study, not after it
-            Path(out).mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
-        progress = not args.no_progress
-        if args.study == "table3":
-            study = configuration_study(
-                scenario,
-                seeds,
-                drag,
-                workers=args.workers,
-                progress=progress,
-                base=base,
-                scheduler=args.scheduler,
-            )
-        else:
-            pens = args.penetrations or (
-                QUICK_PENETRATIONS_PCT if args.quick else PENETRATIONS_PCT
-            )
-            study = penetration_sweep(
-                scenario,
-                pens,
-                seeds,
-                "E",
-                drag,
-                workers=args.workers,
-                progress=progress,
-                base=base,
-                scheduler=args.scheduler,
-            )
-        if earlier is not None:
+        runs = []
+        for reading in readings:
+            suffix = "_dedicated" if reading == "dedicated" else ""
+            if args.out is not None:  # with both readings, the variant's folder beside it
+                out = (
+                    Path(args.out)
+                    if len(readings) == 1 or not suffix
+                    else Path(f"{args.out}{suffix}")
+                )
+            else:
+                quick = "_quick" if args.quick else ""
+                out = ROOT / "recordings" / "studies" / f"{args.study}{suffix}{quick}"
+            try:  # before a long study, not after it
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UsageError(f"--out {out}: cannot create: {exc.strerror or exc}") from None
+            lanes = replace(base.lane_change, cav_lanes=reading)
+            runs.append((replace(base, lane_change=lanes), out))
+        studies = []
+        for config, out in runs:
+            study = _one_study(args, scenario, config, seeds, drag)
+            if earlier is not None:
+                try:
+                    study = merge_studies(earlier, study)
+                except ValueError as exc:
+                    raise UsageError(f"--merge-with {args.merge_with}: {exc}") from None
             try:
-                study = merge_studies(earlier, study)
-            except ValueError as exc:
-                raise UsageError(f"--merge-with {args.merge_with}: {exc}") from None
-        try:
-            write_outputs(study, out)
-        except OSError as exc:
-            raise UsageError(f"--out {out}: cannot write: {exc.strerror or exc}") from None
+                write_outputs(study, out)
+            except OSError as exc:
+                raise UsageError(f"--out {out}: cannot write: {exc.strerror or exc}") from None
+            studies.append((study, out))
     except UsageError as exc:
         print(f"platoon: error: {exc}", file=sys.stderr)
         return 2
-    print(markdown(study))
-    print(f"outputs: {out}")
+    for study, out in studies:
+        print(markdown(study))
+        print(f"outputs: {out}")
     return 0
+
+
+def _one_study(
+    args: argparse.Namespace,
+    scenario: Path,
+    base: SimConfig,
+    seeds: tuple[int, ...],
+    drag: tuple[bool, ...],
+) -> Study:
+    """The study the arguments ask for, on `base` (one lane reading)."""
+    progress = not args.no_progress
+    if args.study == "table3":
+        return configuration_study(
+            scenario,
+            seeds,
+            drag,
+            workers=args.workers,
+            progress=progress,
+            base=base,
+            scheduler=args.scheduler,
+        )
+    pens = args.penetrations or (QUICK_PENETRATIONS_PCT if args.quick else PENETRATIONS_PCT)
+    return penetration_sweep(
+        scenario,
+        pens,
+        seeds,
+        "E",
+        drag,
+        workers=args.workers,
+        progress=progress,
+        base=base,
+        scheduler=args.scheduler,
+    )
 
 
 def check_main(argv: Sequence[str]) -> int:

@@ -158,6 +158,20 @@ def test_quick_profile_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
     assert markdown(load_study(out / "study.json")) == md
 
 
+def test_both_lane_readings_in_one_command(tmp_path: Path) -> None:
+    """`--cav-lanes both`: one study per reading, the dedicated one beside the other."""
+    out = tmp_path / "t4"
+    argv = ["table4", "--quick", "--seeds", "1", "--penetrations", "0,100", "--drag", "off"]
+    assert main([*argv, "--cav-lanes", "both", "--out", str(out), "--no-progress"]) == 0
+    free, dedicated = (
+        load_study(out / "study.json"),
+        load_study(tmp_path / "t4_dedicated" / "study.json"),
+    )
+    assert (free.cav_lanes, dedicated.cav_lanes) == ("free", "dedicated")
+    assert free.runs[0] == dedicated.runs[0]  # 0 % MPR: no CAV, the readings cannot differ
+    assert free.runs[1] != dedicated.runs[1]
+
+
 @pytest.mark.parametrize(
     "argv",
     [
@@ -167,6 +181,8 @@ def test_quick_profile_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFix
         ["table4", "--penetrations", "0,150"],
         ["table3", "--scenario", "/nonexistent/corridor.yaml"],
         ["table3", "--bogus"],
+        ["table3", "--cav-lanes", "shared"],
+        ["table3", "--cav-lanes", "both", "--merge-with", "/tmp"],
     ],
 )
 def test_bad_arguments_give_one_line_and_exit_2(
