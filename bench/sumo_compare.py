@@ -122,6 +122,13 @@ def main() -> None:
             "```",
             table(rows),
             "```",
+            "",
+            "Vehicle updates per second, ours against SUMO's, in this run: "
+            + ", ".join(
+                f"{ours['updates_per_s'] / sumo['updates_per_s']:.2f}x at {100 * p:g} % MPR"
+                for (p, _, ours), (_, _, sumo) in zip(rows[::2], rows[1::2], strict=True)
+            )
+            + ".",
         ]
     )
     print(text)
