@@ -214,7 +214,11 @@ def test_hardware_in_the_loop_real_time_with_delayed_v2v_is_safe(tmp_path: Path)
     assert roles[2] > 0  # followers: the platoon formed
 
 
-@pytest.mark.parametrize("discovery", [[], ["--discovery-server"]], ids=["simple", "server"])
+@pytest.mark.parametrize(
+    "discovery",
+    [[], pytest.param(["--discovery-server"], marks=pytest.mark.slow)],  # strace: +80 s
+    ids=["simple", "server"],
+)
 def test_no_datagram_leaves_loopback(tmp_path: Path, discovery: list[str]) -> None:
     """strace every process of a run: every address anything is sent to is on loopback, with
     Fast DDS's simple discovery and with its discovery server (`tools.discovery`), through

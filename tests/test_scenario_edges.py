@@ -133,11 +133,15 @@ def test_merge_keys_are_not_duplicates() -> None:
 
 
 # ---- the sanity budget ------------------------------------------------------------------------
+#: the studies' corridors and the paper-scale run's: thousands of vehicles, embedded runs only
+EMBEDDED_ONLY = ("corridor_study", "paper_scale")
+
+
 def test_the_shipped_scenarios_are_within_the_budget() -> None:
     for path in sorted((ROOT / "scenarios").glob("*.yaml")):
         config = load(path)
         check(config, "embedded")
-        if "study" not in path.name:
+        if not path.stem.startswith(EMBEDDED_ONLY):
             check(config, "lockstep", cavs_per_process=10)
     default = estimate(load(ROOT / "scenarios" / "default.yaml"), "lockstep")
     assert 20 < default.on_road < 60 and 10 < default.cav_processes < 40
@@ -193,8 +197,9 @@ VALUES = st.recursive(
     | st.integers(min_value=-(10**30), max_value=10**30)
     | st.floats(allow_nan=True, allow_infinity=True)
     | st.text(max_size=20),
-    lambda inner: st.lists(inner, max_size=4)
-    | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
     max_leaves=12,
 )
 FILES = [yaml.safe_load(p.read_text()) for p in sorted((ROOT / "scenarios").glob("*.yaml"))]
@@ -243,8 +248,9 @@ def test_fuzz_documents_parse_or_fail_on_one_line(doc: Any) -> None:
 @settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.binary(max_size=300)
-    | st.text(alphabet=st.sampled_from("[]{}&*!:-,'\"\n #ab01.e+|>?<%@`\t\\"), max_size=300)
-    .map(lambda t: t.encode("utf-8"))
+    | st.text(alphabet=st.sampled_from("[]{}&*!:-,'\"\n #ab01.e+|>?<%@`\t\\"), max_size=300).map(
+        lambda t: t.encode("utf-8")
+    )
 )
 def test_fuzz_bytes_load_or_fail_on_one_line(data: bytes) -> None:
     started = time.perf_counter()
