@@ -133,11 +133,10 @@ class CavAgent:
         self.commands_applied = command.seq
         self.platoon_index = command.platoon_index
         if command.kind is not CommandKind.CHANGE_LANE:
-            self.link_head = False
+            # a leader told whom to follow heads a platoon cut at a link end (`formation`)
+            self.link_head = command.kind is CommandKind.LEAD and command.target_vehicle_id != 0
         if command.kind is CommandKind.LEAD:
             self.role, self.platoon_id = Role.LEADER, command.platoon_id
-            # a leader told whom to follow heads a platoon cut at a link end (`formation`)
-            self.link_head = command.target_vehicle_id != 0
         elif command.kind is CommandKind.JOIN:
             self.role, self.platoon_id = Role.JOINING, command.platoon_id
             # the vehicle's own limit, whatever the command says (authority stays on board)

@@ -323,10 +323,10 @@ def _splits_joins(
     for i in range(n):
         error[i] = spacing[i] - sj - h[i] * speed[i] if is_cav[i] else math.inf
         if role[i] == joining:
-            if abs(error[i]) <= tol:
-                role[i], head[i] = follower, False
+            if abs(error[i]) <= tol:  # (a joiner is never a head: joining clears it)
+                role[i] = follower
             elif now - join_since[i] > catchup_max:
-                role[i], pid[i], head[i] = leader, counter[0], False
+                role[i], pid[i] = leader, counter[0]
                 counter[0] += 1
                 retry_at[i] = now + retry
     # Candidates: new CAVs and leaders of one, behind a CAV of a platoon with room, in range.
