@@ -1,13 +1,21 @@
-"""Benchmark of the distributed runtime: real-time factor of lockstep runs with 10, 50 and 100
-CAV nodes (one process each, and several per process), peak memory per CAV process, and the V2V
-beacon latency (CAV -> world, DDS source to receive timestamps) in real-time mode.
+"""Benchmark of the distributed runtime (issue 12): lockstep speed, hundreds of processes on one
+host, real time at scale, and memory. Every run is a real `platoon run` (processes over DDS on
+loopback, recorder included, V2V signed); the fleet is all CAVs arriving uniformly, so it is on
+the road together.
 
-Run: ./dev exec python bench/runtime.py [--sizes 10 50 100] [--per-process 10]
-     [--security-size 50] [--security-repeats 2]
-It also prints the cost of signed V2V: the RTF of the `--security-size` lockstep run signed (the
-default) and `--insecure`, interleaved, with the ratio of each pair.
-Every run is a real `platoon run` (processes over DDS on loopback, recorder included); the
-scenario is all CAVs arriving one a second, so the fleet is on the road together.
+Run: ./dev exec python bench/runtime.py [--lockstep 50x1 50x10 500x10] [--many 200]
+     [--realtime 50 --realtime-s 120] [--security 50x10] [--memory]
+Each part can be skipped with an empty list or 0. It prints:
+- lockstep: RTF against the issue's target, messages recorded per step by topic kind, and the
+  CPU of each role per step (where a step's cost goes), peak memory per CAV process;
+- many processes (one CAV each, Fast DDS's discovery server): the time until the last CAV node
+  was up, RTF, peak memory per process and in total, and the beacons lost (recorded beacons
+  against recorded sensings: one answer per sensing);
+- real time: RTF, V2V beacon latency (DDS source to receive time at the world: median, p99,
+  max) and the beacon age at use in the CAVs (median, p99);
+- signatures: the RTF of one lockstep run signed and `--insecure`, interleaved;
+- memory: where a one-CAV process's memory goes (`bench/node_memory.py`).
+Up to 100 CAVs drive one lane (one a second); more drive a 4-lane corridor (two a second).
 """
 
 from __future__ import annotations
@@ -18,110 +26,196 @@ import re
 import subprocess
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 from statistics import median
 
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
+#: The issue's targets, RTF by (CAV nodes, per process), recorder on
+TARGETS = {(50, 1): 5.0, (50, 10): 10.0, (500, 10): 1.0}
+ROLES = ("world", "coordinator", "recorder", "discovery_server")
 
 
-def scenario(n: int, path: Path) -> Path:
-    """All CAVs, one a second, on a road long enough to hold them all; 30 s after the last."""
-    doc = {
+def scenario(n: int, path: Path, duration_s: float | None = None) -> Path:
+    """n CAVs: one lane, one a second (n <= 100), else a 4-lane corridor, two a second; the run
+    lasts 30 s past the last arrival unless `duration_s` says otherwise."""
+    until = n + 0.5 if n <= 100 else n / 2 + 0.5
+    doc: dict = {
         "name": f"bench{n}",
         "seed": 1,
-        "duration_s": n + 30,
+        "duration_s": duration_s or round(until + 30),
         "step_s": 0.1,
-        "road": {"length_m": 10_000},
-        "demand": {"flow_vph": 3600, "cav_share": 1.0, "arrivals": "uniform", "until_s": n + 0.5},
     }
+    if n <= 100:
+        doc["road"] = {"length_m": 10_000}
+        doc["demand"] = {
+            "flow_vph": 3600,
+            "cav_share": 1.0,
+            "arrivals": "uniform",
+            "until_s": until,
+        }
+    else:
+        doc["corridor"] = {"links": 20, "link_length_m": 500, "lanes": 4}
+        doc["demand"] = {
+            "cav_share": 1.0,
+            "arrivals": "uniform",
+            "until_s": until,
+            "od": [{"from": "start", "to": "end", "flow_vph": 7200}],
+        }
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
-def run(args: list[str], out: Path) -> dict:
+def run(args: list[str], out: Path) -> tuple[Path, dict]:
     proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "run", *args, "--out", str(out), "--no-render"],
+        [sys.executable, "-m", "tools.cli", "run", *args, "--out", str(out), "--no-render",
+         "--force"],
         cwd=ROOT,
         capture_output=True,
         text=True,
-        timeout=3600,
-    )
+        timeout=7200,
+    )  # fmt: skip
     match = re.search(r"^recording: (.+)$", proc.stdout, re.M)
     if proc.returncode != 0 or match is None:
         tail = proc.stdout[-2000:] + proc.stderr[-2000:]
         raise SystemExit(f"run failed ({proc.returncode}): {tail}")
-    return json.loads((Path(match.group(1)) / "summary.json").read_text())
+    run_dir = Path(match.group(1))
+    return run_dir, json.loads((run_dir / "summary.json").read_text())
 
 
-def cav_memory(summary: dict) -> float:
-    processes = summary["processes"].items()
-    peaks = [p["peak_rss_mb"] for name, p in processes if name.startswith("cav")]
-    return median(peaks) if peaks else float("nan")
+def recorded(run_dir: Path) -> Counter[str]:
+    """Messages in the recording by topic kind (`beacon`, `sensing`, `state`, ...)."""
+    from mcap.reader import make_reader
+
+    with (run_dir / "run.mcap").open("rb") as f:
+        summary = make_reader(f).get_summary()
+    counts: Counter[str] = Counter()
+    if summary is None or summary.statistics is None:
+        return counts
+    for channel_id, n in summary.statistics.channel_message_counts.items():
+        counts[summary.channels[channel_id].topic.rsplit("/", 1)[-1]] += n
+    return counts
 
 
-def signatures(n: int, per: int, repeats: int, out: Path) -> None:
-    """The RTF of one lockstep run signed and `--insecure`, interleaved (a noisy machine
-    skews a pair less than two series)."""
-    path = scenario(n, out / f"sec{n}.yaml")
-    base = [str(path), "--mode", "lockstep", "--cavs-per-process", str(per)]
-    for k in range(repeats):
-        rtf = {}
-        for label, extra in (("signed", []), ("insecure", ["--insecure"])):
-            s = run([*base, *extra], out)
-            assert s["collisions"] == 0 and not s["takeovers"] and not s["v2v"]["rejected"], s
-            rtf[label] = s["real_time_factor"]
+def cav_processes(summary: dict) -> list[dict]:
+    return [p for name, p in summary["processes"].items() if name.startswith("cav")]
+
+
+def check(summary: dict) -> None:
+    assert summary["collisions"] == 0 and not summary["takeovers"], summary["takeovers"]
+
+
+def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
+    print(
+        f"{'CAVs':>5} {'per proc':>8} {'procs':>5} {'discovery':>9} {'sim s':>6} {'wall s':>7} "
+        f"{'RTF':>6} {'target':>6} {'msgs/step':>9} | CPU ms per step: {'world':>6} {'coord':>6} "
+        f"{'record':>6} {'CAVs':>7} | {'MB/CAV proc':>11}"
+    )
+    for n, per in sizes:
+        run_dir, s = run([str(scenario(n, out / f"b{n}.yaml")), "--mode", "lockstep",
+                          "--cavs-per-process", str(per)], out)  # fmt: skip
+        check(s)
+        steps = round(s["duration_s"] / s["step_s"]) if "step_s" in s else s["duration_s"] * 10
+        counts = recorded(run_dir)
+        cpu = {r: (s["processes"].get(r, {}).get("cpu_s") or 0.0) * 1e3 / steps for r in ROLES}
+        cavs = cav_processes(s)
+        cav_cpu = sum(p["cpu_s"] or 0.0 for p in cavs) * 1e3 / steps
+        target = TARGETS.get((n, per))
         print(
-            f"signatures, {n} CAV nodes {per} per process, pair {k + 1}: RTF signed "
-            f"{rtf['signed']:.2f}, insecure {rtf['insecure']:.2f}, "
-            f"ratio {rtf['signed'] / rtf['insecure']:.3f}",
+            f"{n:>5} {per:>8} {len(cavs):>5} {s.get('discovery', '?'):>9} {s['duration_s']:>6.0f} "
+            f"{s['wall_time_s']:>7.1f} {s['real_time_factor']:>6.2f} "
+            f"{'' if target is None else f'{target:g}':>6} {sum(counts.values()) / steps:>9.1f} | "
+            f"{'':17}{cpu['world']:>6.1f} {cpu['coordinator']:>6.1f} {cpu['recorder']:>6.1f} "
+            f"{cav_cpu:>7.1f} | {median(p['peak_rss_mb'] for p in cavs):>11.0f}",
             flush=True,
         )
+        kinds = ", ".join(f"{k} {v / steps:.1f}" for k, v in counts.most_common())
+        print(f"      recorded per step: {kinds}", flush=True)
+
+
+def many(n: int, out: Path) -> None:
+    """n one-CAV processes under the discovery server."""
+    run_dir, s = run([str(scenario(n, out / f"many{n}.yaml")), "--mode", "lockstep",
+                      "--cavs-per-process", "1", "--discovery-server"], out)  # fmt: skip
+    check(s)
+    counts = recorded(run_dir)
+    rss = [p["peak_rss_mb"] for p in s["processes"].values()]
+    cav_rss = [p["peak_rss_mb"] for p in cav_processes(s)]
+    lost = counts["sensing"] - counts["beacon"]
+    print(
+        f"{n} one-CAV processes, discovery server: all up in {s['fleet_up_s']:.1f} s, RTF "
+        f"{s['real_time_factor']:.2f} ({s['duration_s']:g} s in {s['wall_time_s']:.1f} s); peak "
+        f"RSS per CAV process median {median(cav_rss):.0f} MB, max {max(cav_rss):.0f} MB; all "
+        f"{len(rss)} processes {sum(rss) / 1024:.1f} GB; beacons recorded {counts['beacon']} for "
+        f"{counts['sensing']} sensings: {lost} lost; takeovers {len(s['takeovers'])}, refused "
+        f"{sum(s['v2v']['rejected'].values())}",
+        flush=True,
+    )
+
+
+def realtime(n: int, duration_s: float, out: Path) -> None:
+    _, s = run([str(scenario(n, out / f"rt{n}.yaml", duration_s)), "--mode", "realtime"], out)
+    lat, age = s["v2v_latency_ms"], s["v2v"].get("age_at_use_s") or {}
+    print(
+        f"real time, {n} CAV processes, {s['duration_s']:g} s: RTF {s['real_time_factor']:.3f}; "
+        f"V2V beacon latency (DDS, CAV to world) median {lat['median']:.2f} ms, p99 "
+        f"{lat['p99']:.2f} ms, max {lat['max']:.2f} ms over {lat['samples']} beacons; beacon age "
+        f"at use in the CAVs median {1e3 * age.get('median', float('nan')):.0f} ms, p99 "
+        f"{1e3 * age.get('p99', float('nan')):.0f} ms; collisions {s['collisions']}, takeovers "
+        f"{len(s['takeovers'])}, fallbacks {s.get('fallbacks', '?')}",
+        flush=True,
+    )
+
+
+def signatures(n: int, per: int, out: Path) -> None:
+    """The RTF of one lockstep run signed and `--insecure`, interleaved (a noisy machine skews
+    a pair less than two series)."""
+    base = [str(scenario(n, out / f"sec{n}.yaml")), "--mode", "lockstep", "--cavs-per-process",
+            str(per)]  # fmt: skip
+    rtf = {}
+    for label, extra in (("signed", []), ("insecure", ["--insecure"])):
+        _, s = run([*base, *extra], out)
+        check(s)
+        rtf[label] = s["real_time_factor"]
+    print(
+        f"signatures, {n} CAV nodes {per} per process: RTF signed {rtf['signed']:.2f}, "
+        f"insecure {rtf['insecure']:.2f}, ratio {rtf['signed'] / rtf['insecure']:.3f}",
+        flush=True,
+    )
+
+
+def size(text: str) -> tuple[int, int]:
+    """`50x10`: 50 CAV nodes, 10 per process."""
+    n, _, per = text.partition("x")
+    try:
+        return int(n), int(per or 1)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not NxPER: {text!r}") from None
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="*", default=[10, 50, 100])
-    parser.add_argument("--per-process", type=int, default=10)
-    parser.add_argument("--realtime-size", type=int, default=10)
-    parser.add_argument("--security-size", type=int, default=50,
-                        help="CAVs of the signed-vs-insecure comparison (0: skip it)")
-    parser.add_argument("--security-repeats", type=int, default=2)
-    parser.add_argument("--grouped-only", action="store_true",
-                        help="skip the one-process-per-CAV runs")
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--lockstep", type=size, nargs="*", default=[(50, 1), (50, 10), (500, 10)])
+    parser.add_argument("--many", type=int, default=200, help="one-CAV processes (0: skip)")
+    parser.add_argument("--realtime", type=int, default=50, help="CAV processes (0: skip)")
+    parser.add_argument("--realtime-s", type=float, default=120.0)
+    parser.add_argument("--security", type=size, nargs="*", default=[(50, 10)])
+    parser.add_argument("--memory", action="store_true", help="also bench/node_memory.py")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        print(
-            f"{'CAV nodes':>9} {'per process':>11} {'processes':>9} {'sim s':>6} {'wall s':>7} "
-            f"{'RTF':>6} {'MB/CAV process':>15}"
-        )
-        for n in args.sizes:
-            path = scenario(n, out / f"bench{n}.yaml")
-            for per in (args.per_process,) if args.grouped_only else (1, args.per_process):
-                s = run([str(path), "--mode", "lockstep", "--cavs-per-process", str(per)], out)
-                assert s["collisions"] == 0 and not s["takeovers"], s
-                procs = -(-n // per)
-                print(
-                    f"{n:>9} {per:>11} {procs:>9} {s['duration_s']:>6.0f} "
-                    f"{s['wall_time_s']:>7.1f} {s['real_time_factor']:>6.2f} "
-                    f"{cav_memory(s):>15.0f}",
-                    flush=True,
-                )
-        if args.security_size:
-            signatures(args.security_size, args.per_process, args.security_repeats, out)
-        if not args.realtime_size:
-            return
-        n = args.realtime_size
-        path = scenario(n, out / f"rt{n}.yaml")
-        s = run([str(path), "--mode", "realtime"], out)
-        lat = s["v2v_latency_ms"]
-        print(
-            f"real time, {n} CAV processes: V2V beacon latency median {lat['median']:.2f} ms, "
-            f"p99 {lat['p99']:.2f} ms, max {lat['max']:.2f} ms over {lat['samples']} beacons; "
-            f"collisions {s['collisions']}, RTF {s['real_time_factor']:.3f}"
-        )
+        if args.lockstep:
+            lockstep(args.lockstep, out)
+        if args.many:
+            many(args.many, out)
+        if args.realtime:
+            realtime(args.realtime, args.realtime_s, out)
+        for n, per in args.security:
+            signatures(n, per, out)
+    if args.memory:
+        subprocess.run([sys.executable, str(ROOT / "bench" / "node_memory.py")], check=True)
 
 
 if __name__ == "__main__":

@@ -37,9 +37,15 @@ import numpy as np
 import rclpy
 from platoon_msgs.msg import V2VBeacon, WorldState  # type: ignore[attr-defined]
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 
-from nodes.common import Mode, ensure_loopback, load_config, ros_arguments, run_nodes
+from nodes.common import (
+    Mode,
+    PlatoonNode,
+    ensure_loopback,
+    load_config,
+    ros_arguments,
+    run_nodes,
+)
 from platoon.attacks import (
     Attack,
     AttackClass,
@@ -121,7 +127,7 @@ def fingerprint(msg: Any) -> bytes:
     return value if any(value) else content_bytes(msg)
 
 
-class AttackerNode(Node):
+class AttackerNode(PlatoonNode):
     """The rogue: a thin shell around `platoon.attacks.Attack`."""
 
     def __init__(
@@ -452,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
         step_s=step_s,
     )
 
-    def drive(executor: rclpy.executors.SingleThreadedExecutor) -> int:
+    def drive(executor: rclpy.executors.Executor) -> int:
         while rclpy.ok() and not (args.exit_when_done and (node.done or node.world_silent())):
             executor.spin_once(timeout_sec=0.1)
         return 0

@@ -30,11 +30,11 @@ from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[a
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from nodes.common import (
     Mode,
+    PlatoonNode,
     Signatures,
     describe,
     ensure_loopback,
@@ -74,7 +74,7 @@ PARAMETERS: dict[str, tuple[str, Num]] = {
 }
 
 
-class CavNode(Node):
+class CavNode(PlatoonNode):
     """One CAV: a thin shell around `CavAgent`."""
 
     def __init__(
@@ -424,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         raise
 
-    def drive(executor: rclpy.executors.SingleThreadedExecutor) -> int:
+    def drive(executor: rclpy.executors.Executor) -> int:
         while rclpy.ok() and not (args.exit_when_done and all(c.done for c in cavs)):
             executor.spin_once(timeout_sec=0.1)
         return 0

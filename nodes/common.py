@@ -15,7 +15,9 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import (
     SignalHandlerOptions,
@@ -44,6 +46,24 @@ class Mode(StrEnum):
 
     LOCKSTEP = "lockstep"  #: step k + 1 only once every live CAV has reported step k (default)
     REALTIME = "realtime"  #: every node on wall-clock timers, as on a hardware-in-the-loop rig
+
+
+class PlatoonNode(Node):
+    """The base of the project's nodes: publishers and subscriptions without rclpy's default
+    QoS-event handlers (incompatible QoS or type, each a waitable that the executor adds to its
+    wait set, checks and takes apart on every wake: 39 % of the world's CPU with 30 CAVs).
+    The channel table fixes every topic's QoS, and the other end of a mismatch (a user's
+    `ros2 topic echo`) still warns with its own handlers."""
+
+    def create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+        kwargs.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(*args, **kwargs)
+
+    def create_subscription(self, *args: Any, **kwargs: Any) -> Any:
+        kwargs.setdefault(
+            "event_callbacks", SubscriptionEventCallbacks(use_default_callbacks=False)
+        )
+        return super().create_subscription(*args, **kwargs)
 
 
 def ensure_loopback() -> None:
@@ -97,9 +117,7 @@ def describe(
     return descriptor
 
 
-def spin_until(
-    executor: SingleThreadedExecutor, done: Callable[[], bool], timeout_s: float
-) -> bool:
+def spin_until(executor: Executor, done: Callable[[], bool], timeout_s: float) -> bool:
     """Run callbacks until `done()` holds or `timeout_s` (wall) passes; whether it holds."""
     deadline = time.monotonic() + timeout_s
     while not done():
@@ -146,14 +164,20 @@ def _note_signals(seen: list[int]) -> dict[int, Any]:
 
 
 def run_nodes(
-    nodes: Iterable[Node], main: Callable[[SingleThreadedExecutor], int] | None = None
+    nodes: Iterable[Node],
+    main: Callable[[Executor], int] | None = None,
+    *,
+    message_info: bool = False,
 ) -> int:
     """Spin nodes on one executor until done or Ctrl-C; destroy them and shut down cleanly.
 
     `main`, if given, drives the executor itself (the world's step loop) and returns the exit code.
-    A signal gives 130 (SIGINT) or 143 (SIGTERM).
+    A signal gives 130 (SIGINT) or 143 (SIGTERM). The executor is rclpy's EventsExecutor (C++: a
+    message costs 2.4x less CPU than with SingleThreadedExecutor, measured in a ping-pong),
+    unless a subscription callback takes the message info (`message_info`), which only
+    SingleThreadedExecutor passes (EventsExecutor raises SystemError).
     """
-    executor = SingleThreadedExecutor()
+    executor = SingleThreadedExecutor() if message_info else EventsExecutor()
     nodes = list(nodes)
     for node in nodes:
         executor.add_node(node)
@@ -164,7 +188,8 @@ def run_nodes(
         if main is not None:
             code = main(executor)
         else:
-            executor.spin()
+            while rclpy.ok():  # not spin(): EventsExecutor.spin() kept a core busy (platform.md)
+                executor.spin_once(timeout_sec=0.1)
         flush_publishers(nodes)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = EXIT_INTERRUPTED

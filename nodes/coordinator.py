@@ -16,11 +16,11 @@ import rclpy
 from platoon_msgs.msg import FormationStep as FormationStepMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import PlatoonCommand, PlatoonStatus, WorldState  # type: ignore[attr-defined]
 from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[attr-defined]
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from nodes.common import (
     Mode,
+    PlatoonNode,
     Signatures,
     announced_overrides,
     describe,
@@ -45,7 +45,7 @@ from platoon_msgs_py.trust import Trust
 from tools.cli import ArgumentParser, usage_errors
 
 
-class CoordinatorNode(Node):
+class CoordinatorNode(PlatoonNode):
     """A thin shell around `Coordinator`."""
 
     def __init__(

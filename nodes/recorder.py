@@ -41,12 +41,11 @@ from typing import Any
 
 import rclpy
 from rclpy.experimental import EventsExecutor
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-from nodes.common import ros_arguments
+from nodes.common import PlatoonNode, ros_arguments
 from platoon.errors import EXIT_TERMINATED, UsageError
 from platoon_msgs_py import channels, qos
 from tools.cli import ArgumentParser, seconds, usage_errors
@@ -123,7 +122,7 @@ class _Topic:
     channel_id: int | None = None
 
 
-class Recorder(Node):
+class Recorder(PlatoonNode):
     """Subscribes raw to every topic of the system; writes what arrives to a :class:`RunWriter`."""
 
     def __init__(

@@ -25,8 +25,7 @@ from platoon_msgs.msg import Sensing as SensingMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import V2VBeacon, WorldState  # type: ignore[attr-defined]
 from platoon_msgs.msg import VehicleParams as VehicleParamsMsg  # type: ignore[attr-defined]
 from platoon_msgs.msg import WorldEvent as WorldEventMsg
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
+from rclpy.executors import Executor
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock
@@ -34,6 +33,7 @@ from rosgraph_msgs.msg import Clock
 from nodes.common import (
     DEFAULT_TIMEOUT_S,
     Mode,
+    PlatoonNode,
     Signatures,
     announced_overrides,
     describe,
@@ -86,7 +86,7 @@ from tools.isolation import GRAPH_CHECK_S, LINGER_S, another_run
 RECORDER_NODE = "platoon_recorder"
 
 
-class WorldNode(Node):
+class WorldNode(PlatoonNode):
     """The traffic world around one engine (single-lane or corridor)."""
 
     def __init__(
@@ -115,6 +115,7 @@ class WorldNode(Node):
         self.sim = Simulation(config)
         self.expected_cavs = set(planned_cav_ids(config))
         self.taken_over: set[int] = set()
+        self.fleet_up_s: float | None = None
         self.events: list[WorldEvent] = []
         self._up: set[int] = set()  # CAV nodes seen ready
         self.intake = BeaconIntake(mode is Mode.LOCKSTEP, config.model.step_s)
@@ -177,7 +178,7 @@ class WorldNode(Node):
         model = self.sim.model_of(vid, VehicleClass.CAV)
         watched = vid in self.watchdog.fallback_since_s
         taken = self.intake.take(vid, beacon, model, time.monotonic(), watched)
-        if taken is Taken.STATE:
+        if taken is Taken.STATE and info is not None:
             self._latency_ns.append(info["received_timestamp"] - info["source_timestamp"])
         elif taken is Taken.OLD and self.mode is Mode.LOCKSTEP:  # an honest node never goes back
             self.screen.refuse(Refusal.OLD_STEP)
@@ -226,11 +227,15 @@ class WorldNode(Node):
                 SensingMsg, SENSING.topic_for(vid), SENSING.profile(self.mode is Mode.LOCKSTEP)
             )
             self._sensing_pubs[vid] = pub
+            lockstep = self.mode is Mode.LOCKSTEP
             self.create_subscription(  # best effort in real time: takes either QoS
                 V2VBeacon,
                 BEACONS.topic_for(vid),
-                lambda msg, info, vid=vid: self._on_beacon(vid, msg, info),
-                BEACONS.profile(self.mode is Mode.LOCKSTEP),
+                # real time: with the message info, the DDS timestamps of the V2V latency
+                (lambda msg, vid=vid: self._on_beacon(vid, msg, None))
+                if lockstep
+                else (lambda msg, info, vid=vid: self._on_beacon(vid, msg, info)),
+                BEACONS.profile(lockstep),
             )
             self.create_subscription(
                 VehicleParamsMsg,
@@ -295,7 +300,7 @@ class WorldNode(Node):
         return self.signatures.sign(SENSING.to_msg(sensing), MessageKind.SENSING, sensing.stamp_s)
 
     # ---- the run ------------------------------------------------------------------------------
-    def check_alone(self, executor: SingleThreadedExecutor) -> None:
+    def check_alone(self, executor: Executor) -> None:
         """Fail the run if another run's nodes are on this domain (`tools.isolation`)."""
         now = time.monotonic()
         if now - self._graph_checked_s >= GRAPH_CHECK_S:
@@ -306,7 +311,7 @@ class WorldNode(Node):
                 spin_until(executor, lambda: False, LINGER_S)  # seen by the other run, too
                 raise RunFailedError(message)
 
-    def run_lockstep(self, executor: SingleThreadedExecutor) -> int:
+    def run_lockstep(self, executor: Executor) -> int:
         """Step to the end in lockstep; 0, or 1 if the coordinator stopped answering."""
         self.started_wall_s = time.monotonic()
         while not self.sim.done and rclpy.ok():
@@ -316,7 +321,7 @@ class WorldNode(Node):
         self._goodbye_all()
         return 0
 
-    def _lockstep_step(self, executor: SingleThreadedExecutor) -> bool:
+    def _lockstep_step(self, executor: Executor) -> bool:
         """One step: state out, the coordinator's decision in, sensing out, every beacon in."""
         self.check_alone(executor)
         self._admit(executor)
@@ -362,7 +367,7 @@ class WorldNode(Node):
         self._finish(view, snap, reported)
         return True
 
-    def _admit(self, executor: SingleThreadedExecutor) -> None:
+    def _admit(self, executor: Executor) -> None:
         """Lockstep: before a CAV enters, wait (sim time stands still) for its node to be up."""
         for vid in self.sim.upcoming_cav_ids():
             if vid in self.expected_cavs and vid not in self._up:
@@ -370,9 +375,7 @@ class WorldNode(Node):
                 if spin_until(executor, lambda v=vid: self._ready(v), self.timeout_s):
                     self._up.add(vid)
 
-    def wait_for_fleet(
-        self, executor: SingleThreadedExecutor, timeout_s: float, recorder: bool
-    ) -> None:
+    def wait_for_fleet(self, executor: Executor, timeout_s: float, recorder: bool) -> None:
         """Before the run: wait (bounded) for every planned CAV's node to be up; a node started
         by hand, on another machine or under a debugger, has this long to appear."""
         missing = sorted(self.expected_cavs)
@@ -396,7 +399,9 @@ class WorldNode(Node):
                 for v in missing
             )
 
+        waited_from = time.monotonic()
         up = spin_until(executor, all_up, timeout_s)
+        self.fleet_up_s = time.monotonic() - waited_from if up else None
         if not up:
             late = [v for v in missing if not self._ready(v)]
             self.get_logger().warning(f"CAV nodes not up after {timeout_s:g} s: {late}")
@@ -418,7 +423,7 @@ class WorldNode(Node):
             if vid not in self._told_goodbye:
                 self._say_goodbye(vid)
 
-    def run_realtime(self, executor: SingleThreadedExecutor) -> int:
+    def run_realtime(self, executor: Executor) -> int:
         """Step on the wall clock: every tick, each CAV's latest beacon (dead-reckoned to the
         tick) is its state, as the platform's watchdog allows (`platoon.agents.watchdog`)."""
         dt = self.config.model.step_s
@@ -490,6 +495,7 @@ class WorldNode(Node):
             **run_summary(self.sim, self.finished_wall_s - self.started_wall_s),
             "mode": str(self.mode),
             "cav_nodes_expected": len(self.expected_cavs),
+            "fleet_up_s": self.fleet_up_s,  # from the wait's start until every CAV node was up
             "takeovers": sorted(self.taken_over),
             "v2v_latency_ms": percentiles_ms(self._latency_ns),
         }
@@ -548,11 +554,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     drive = node.run_lockstep if node.mode is Mode.LOCKSTEP else node.run_realtime
 
-    def run(executor: SingleThreadedExecutor) -> int:
+    def run(executor: Executor) -> int:
         node.wait_for_fleet(executor, args.startup_timeout_s, args.recorded)
         code = drive(executor)
         if args.summary is not None:
             args.summary.write_text(json.dumps(node.summary(), indent=2, sort_keys=True) + "\n")
         return code
 
-    return run_nodes([node], run)
+    return run_nodes([node], run, message_info=node.mode is Mode.REALTIME)

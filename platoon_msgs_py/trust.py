@@ -16,6 +16,7 @@ signs the same bytes each time with the same keys: RFC 6979); real time at the s
 from __future__ import annotations
 
 import functools
+import operator
 import struct
 import time
 from collections.abc import Callable
@@ -95,23 +96,65 @@ def _packer(type_text: str) -> Packer:
 @functools.cache
 def _nested(type_text: str) -> Packer:
     """The packer of a nested message type (`std_msgs/Header`, ...), from its class."""
+    return _message_packer(_message_class(type_text), skip=())
+
+
+def _message_class(type_text: str) -> Any:
+    """The rclpy class of a message type named as in `get_fields_and_field_types`."""
     import importlib
 
     package, _, name = type_text.partition("/")
-    cls = getattr(importlib.import_module(f"{package}.msg"), name)
-    return _message_packer(cls, skip=())
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def _is_message(type_text: str) -> bool:
+    return "/" in type_text and not type_text.startswith("sequence<") and "[" not in type_text
+
+
+def _fields(cls: Any, skip: tuple[str, ...], prefix: str = "") -> list[tuple[str, str]]:
+    """A message's fields in `.msg` order as (dotted path, wire type), nested messages opened
+    (`header.stamp.sec`), so that runs of scalars can be packed at once."""
+    flat: list[tuple[str, str]] = []
+    for name, kind in cls.get_fields_and_field_types().items():
+        if name in skip:
+            continue
+        if _is_message(kind):
+            flat.extend(_fields(_message_class(kind), (), f"{prefix}{name}."))
+        else:
+            flat.append((f"{prefix}{name}", kind))
+    return flat
 
 
 def _message_packer(cls: Any, skip: tuple[str, ...]) -> Packer:
-    fields = [
-        (name, _packer(kind))
-        for name, kind in cls.get_fields_and_field_types().items()
-        if name not in skip
-    ]
+    """Pack every field but `skip`: each run of consecutive scalars with one `struct` call (the
+    same bytes as one call per field: little-endian formats have no padding), the rest (strings,
+    sequences) field by field. It runs for every message signed or checked."""
+    parts: list[Packer] = []
+    run: list[tuple[str, str]] = []
+
+    def close_run() -> None:
+        if not run:
+            return
+        fmt = struct.Struct("<" + "".join(_SCALARS[kind][0][1:] for _, kind in run))
+        get = operator.attrgetter(*(path for path, _ in run))
+        if len(run) == 1:
+            parts.append(lambda value, out: out.append(fmt.pack(get(value))))
+        else:
+            parts.append(lambda value, out: out.append(fmt.pack(*get(value))))
+        run.clear()
+
+    for path, kind in _fields(cls, skip):
+        if kind in _SCALARS:
+            run.append((path, kind))
+            continue
+        close_run()
+        element, get = _packer(kind), operator.attrgetter(path)
+        parts.append(lambda value, out, element=element, get=get: element(get(value), out))
+    close_run()
 
     def pack(value: Any, out: list[bytes]) -> None:
-        for name, packer in fields:
-            packer(getattr(value, name), out)
+        for part in parts:
+            part(value, out)
 
     return pack
 

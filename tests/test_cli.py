@@ -347,3 +347,14 @@ def test_fuzz_node_arguments(
         return
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("platoon: error: ") and err.count("\n") == 1, err
+
+
+def test_a_run_beyond_what_loopback_discovery_serves_gets_the_discovery_server() -> None:
+    """rmw_fastrtps pings participant ids 0-31 on loopback: a larger run needs the server
+    (unless told otherwise), a smaller one keeps simple discovery (unless asked)."""
+    from tools.discovery import LOCALHOST_PEER_IDS, SIMPLE_DISCOVERY_MAX_PROCESSES, needs_server
+
+    assert SIMPLE_DISCOVERY_MAX_PROCESSES < LOCALHOST_PEER_IDS
+    assert not needs_server(SIMPLE_DISCOVERY_MAX_PROCESSES, None)
+    assert needs_server(SIMPLE_DISCOVERY_MAX_PROCESSES + 1, None)
+    assert not needs_server(200, False) and needs_server(3, True)

@@ -4,6 +4,7 @@ the world's intake refuses lies instead of taking an honest vehicle over."""
 
 from __future__ import annotations
 
+import struct
 from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
@@ -78,6 +79,53 @@ def test_every_signed_message_verifies_after_dds_serialization(
     assert (
         signed_of(msg) == (None, None) and off.check(msg, MessageKind.BEACON, WORLD, T_S) is None
     )
+
+
+_FORMATS = {"boolean": "?", "octet": "B", "uint8": "B", "int8": "b", "uint16": "H",
+            "int16": "h", "uint32": "I", "int32": "i", "uint64": "Q", "int64": "q",
+            "float": "f", "double": "d"}  # fmt: skip
+
+
+def _reference_bytes(msg: Any, skip: str = "signature") -> bytes:
+    """The signed content as the module docstring states it, one field at a time: numbers
+    little-endian at their wire width, strings and sequences with a uint32 length."""
+    out = b""
+    for name, kind in msg.get_fields_and_field_types().items():
+        value = getattr(msg, name)
+        if name == skip:
+            continue
+        if kind in _FORMATS:
+            out += struct.pack("<" + _FORMATS[kind], value)
+        elif kind.startswith("string"):
+            out += struct.pack("<I", len(value.encode())) + value.encode()
+        elif kind.startswith("sequence<") or "[" in kind:
+            inner = (
+                kind[9:-1].split(",")[0] if kind.startswith("sequence<") else kind.split("[")[0]
+            )
+            out += struct.pack("<I", len(value))
+            for item in value:
+                out += (
+                    struct.pack("<" + _FORMATS[inner], item)
+                    if inner in _FORMATS
+                    else _reference_bytes(item, skip="")
+                )
+        else:
+            out += _reference_bytes(value, skip="")
+    return out
+
+
+def test_the_signed_content_is_every_field_packed_in_order(
+    ros: SimpleNamespace, keys: Path
+) -> None:
+    """The packer (runs of scalars in one `struct` call) gives the bytes of packing each field
+    on its own, for every message of the table, signed (certificate and all) or not."""
+    signer = Trust.load(keys, WORLD)
+    for channel, obj in SAMPLES:
+        msg = channel.to_msg(obj)
+        assert content_bytes(msg) == _reference_bytes(msg), channel.message.name
+        if channel.message.name in KIND:
+            signed = signer.sign(msg, KIND[channel.message.name], T_S)
+            assert content_bytes(signed) == _reference_bytes(signed), channel.message.name
 
 
 def test_a_change_to_any_field_breaks_the_signature(ros: SimpleNamespace, keys: Path) -> None:

@@ -372,9 +372,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--discovery-server",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="lockstep, realtime: start Fast DDS's discovery server on 127.0.0.1 and make every "
-        "node its client (for runs of more than about 100 processes)",
+        "node its client (default: when the run has more processes than loopback discovery "
+        "serves, 28; tools/discovery.py)",
     )
     run.add_argument("--no-render", action="store_true", help="skip the Rerun .rrd")
     run.add_argument(

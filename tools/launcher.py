@@ -38,6 +38,7 @@ class Child:
     process: subprocess.Popen[bytes] | None = None
     log_path: Path | None = None
     peak_rss_mb: float = 0.0
+    cpu_s: float | None = None  #: user + system CPU of the process and its threads, once reaped
 
     def start(self, env: dict[str, str], log_dir: Path, pass_fds: Sequence[int] = ()) -> None:
         self.log_path = log_dir / f"{self.name}.log"
@@ -61,11 +62,23 @@ class Child:
         return f"exit {code}"
 
     def poll(self) -> int | None:
-        return None if self.process is None else self.process.poll()
+        """Its exit code, or None while it runs; reaping it notes its CPU time (`wait4`)."""
+        if self.process is None:
+            return None
+        if self.process.returncode is None:
+            try:
+                pid, status, usage = os.wait4(self.process.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere (Popen.wait)
+                return self.process.poll()
+            if pid == 0:
+                return None
+            self.process.returncode = os.waitstatus_to_exitcode(status)
+            self.cpu_s = usage.ru_utime + usage.ru_stime
+        return self.process.returncode
 
     def sample_memory(self) -> None:
         """Note the process's peak resident memory (VmHWM) while it is alive."""
-        if self.process is None or self.process.poll() is not None:
+        if self.process is None or self.poll() is not None:
             return
         try:
             status = Path(f"/proc/{self.process.pid}/status").read_text()

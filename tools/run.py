@@ -33,7 +33,7 @@ from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
 from platoon.metrics import format_table
 from platoon.scenario import parse
 from platoon.security import COORDINATOR, WORLD, create_authority, vehicle_principal
-from tools.discovery import start_discovery_server
+from tools.discovery import needs_server, start_discovery_server
 from tools.isolation import DomainClaim, claim_domain
 from tools.launcher import Child, Launch
 from tools.runfile_writer import METADATA_YAML
@@ -53,7 +53,8 @@ class RunRequest:
     keys: Path | None = None  #: the run's key directory; None: a fresh one (see `secure`)
     secure: bool = True  #: sign and verify every message that carries authority
     attack: str = ""  #: arguments of a `platoon attack` node to start on the run's domain
-    discovery_server: bool = False  #: Fast DDS's discovery server on loopback (`discovery`)
+    #: Fast DDS's discovery server on loopback; None: when the run needs it (`tools.discovery`)
+    discovery_server: bool | None = None
 
 
 def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
@@ -173,8 +174,12 @@ def _distributed(
     keys_dir = request.keys if made_keys is None else made_keys / "keys"
     keys = ["--keys", str(keys_dir)] if request.secure else []
     try:
+        ids = planned_cav_ids(config)
+        per = max(1, request.cavs_per_process)
+        processes = 3 + -(-len(ids) // per) + bool(request.attack)  # recorder, world, coordinator
+        server = needs_server(processes, request.discovery_server)
         recorder_env: dict[str, str] = {}
-        if request.discovery_server:
+        if server:
             recorder_env = start_discovery_server(launch, claim.domain_id)
         recorder = launch.start(
             "recorder",
@@ -212,8 +217,6 @@ def _distributed(
         )
         if not launch.wait_for_line(world, "waiting up to", 60.0):
             raise RunFailedError(f"the world did not start: {launch.reason(world)}")
-        ids = planned_cav_ids(config)
-        per = max(1, request.cavs_per_process)
         for k in range(0, len(ids), per):
             group = [str(v) for v in ids[k : k + per]]
             launch.start(
@@ -272,8 +275,14 @@ def _distributed(
         refused[why] = refused.get(why, 0) + count
     summary["v2v"]["rejected"] = dict(sorted(refused.items()))
     summary["ros_domain_id"] = claim.domain_id
+    summary["discovery"] = "server" if server else "simple"
     summary["processes"] = {
-        c.name: {"exit": c.poll(), "peak_rss_mb": round(c.peak_rss_mb, 1)} for c in launch.children
+        c.name: {
+            "exit": c.poll(),
+            "peak_rss_mb": round(c.peak_rss_mb, 1),
+            "cpu_s": None if c.cpu_s is None else round(c.cpu_s, 3),
+        }
+        for c in launch.children
     }
     return summary
 
