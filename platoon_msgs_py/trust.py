@@ -125,6 +125,10 @@ def _fields(cls: Any, skip: tuple[str, ...], prefix: str = "") -> list[tuple[str
     return flat
 
 
+def _field_packer(element: Packer, get: Callable[[Any], Any]) -> Packer:
+    return lambda value, out: element(get(value), out)
+
+
 def _message_packer(cls: Any, skip: tuple[str, ...]) -> Packer:
     """Pack every field but `skip`: each run of consecutive scalars with one `struct` call (the
     same bytes as one call per field: little-endian formats have no padding), the rest (strings,
@@ -148,8 +152,7 @@ def _message_packer(cls: Any, skip: tuple[str, ...]) -> Packer:
             run.append((path, kind))
             continue
         close_run()
-        element, get = _packer(kind), operator.attrgetter(path)
-        parts.append(lambda value, out, element=element, get=get: element(get(value), out))
+        parts.append(_field_packer(_packer(kind), operator.attrgetter(path)))
     close_run()
 
     def pack(value: Any, out: list[bytes]) -> None:
