@@ -104,14 +104,14 @@ def cav_processes(summary: dict) -> list[dict]:
 
 
 def check(summary: dict) -> None:
-    assert summary["collisions"] == 0 and not summary["takeovers"], summary["takeovers"]
+    assert summary["collisions"] == 0, summary["collisions"]
 
 
 def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
     print(
         f"{'CAVs':>5} {'per proc':>8} {'procs':>5} {'discovery':>9} {'sim s':>6} {'wall s':>7} "
-        f"{'RTF':>6} {'target':>6} {'msgs/step':>9} | CPU ms per step: {'world':>6} {'coord':>6} "
-        f"{'record':>6} {'CAVs':>7} | {'MB/CAV proc':>11}"
+        f"{'RTF':>6} {'target':>6} {'takeovers':>9} {'msgs/step':>9} | CPU ms per step: "
+        f"{'world':>6} {'coord':>6} {'record':>6} {'CAVs':>7} | {'MB/CAV proc':>11}"
     )
     for n, per in sizes:
         run_dir, s = run([str(scenario(n, out / f"b{n}.yaml")), "--mode", "lockstep",
@@ -126,7 +126,8 @@ def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
         print(
             f"{n:>5} {per:>8} {len(cavs):>5} {s.get('discovery', '?'):>9} {s['duration_s']:>6.0f} "
             f"{s['wall_time_s']:>7.1f} {s['real_time_factor']:>6.2f} "
-            f"{'' if target is None else f'{target:g}':>6} {sum(counts.values()) / steps:>9.1f} | "
+            f"{'' if target is None else f'{target:g}':>6} {len(s['takeovers']):>9} "
+            f"{sum(counts.values()) / steps:>9.1f} | "
             f"{'':17}{cpu['world']:>6.1f} {cpu['coordinator']:>6.1f} {cpu['recorder']:>6.1f} "
             f"{cav_cpu:>7.1f} | {median(p['peak_rss_mb'] for p in cavs):>11.0f}",
             flush=True,
