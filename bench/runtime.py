@@ -121,7 +121,7 @@ def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
         counts = recorded(run_dir)
         cpu = {r: (s["processes"].get(r, {}).get("cpu_s") or 0.0) * 1e3 / steps for r in ROLES}
         cavs = cav_processes(s)
-        cav_cpu = sum(p["cpu_s"] or 0.0 for p in cavs) * 1e3 / steps
+        cav_cpu = sum(p.get("cpu_s") or 0.0 for p in cavs) * 1e3 / steps
         target = TARGETS.get((n, per))
         print(
             f"{n:>5} {per:>8} {len(cavs):>5} {s.get('discovery', '?'):>9} {s['duration_s']:>6.0f} "
