@@ -136,17 +136,25 @@ def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
         print(f"      recorded per step: {kinds}", flush=True)
 
 
-def many(n: int, out: Path) -> None:
-    """n one-CAV processes under the discovery server."""
-    run_dir, s = run([str(scenario(n, out / f"many{n}.yaml")), "--mode", "lockstep",
+def many(n: int, duration_s: float | None, out: Path) -> None:
+    """n one-CAV processes under the discovery server; a shorter `duration_s` plans fewer
+    (only the CAVs that arrive within it get a process)."""
+    run_dir, s = run([str(scenario(n, out / f"many{n}.yaml", duration_s)), "--mode", "lockstep",
                       "--cavs-per-process", "1", "--discovery-server"], out)  # fmt: skip
     check(s)
     counts = recorded(run_dir)
     rss = [p["peak_rss_mb"] for p in s["processes"].values()]
     cav_rss = [p["peak_rss_mb"] for p in cav_processes(s)]
     lost = counts["sensing"] - counts["beacon"]
+    if s["fleet_up_s"] is not None:
+        up = f"all up in {s['fleet_up_s']:.1f} s"
+    else:  # the world waits 120 s, then for each late one at its entry
+        log = (run_dir / "logs" / "world.log").read_text(errors="replace")
+        late = re.search(r"CAV nodes not up after ([0-9.]+) s: \[(.*)\]", log)
+        ids = [v for v in late.group(2).split(",") if v.strip()] if late else []
+        up = f"{len(ids)} CAV nodes (and the recorder's subscriptions) not all up after 120 s"
     print(
-        f"{n} one-CAV processes, discovery server: all up in {s['fleet_up_s']:.1f} s, RTF "
+        f"{len(cav_processes(s))} one-CAV processes, discovery server: {up}, RTF "
         f"{s['real_time_factor']:.2f} ({s['duration_s']:g} s in {s['wall_time_s']:.1f} s); peak "
         f"RSS per CAV process median {median(cav_rss):.0f} MB, max {max(cav_rss):.0f} MB; all "
         f"{len(rss)} processes {sum(rss) / 1024:.1f} GB; beacons recorded {counts['beacon']} for "
@@ -200,6 +208,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--lockstep", type=size, nargs="*", default=[(50, 1), (50, 10), (500, 10)])
     parser.add_argument("--many", type=int, default=200, help="one-CAV processes (0: skip)")
+    parser.add_argument(
+        "--many-s", type=float, help="their run's simulated time (default: all arrive, +30 s)"
+    )
     parser.add_argument("--realtime", type=int, default=50, help="CAV processes (0: skip)")
     parser.add_argument("--realtime-s", type=float, default=120.0)
     parser.add_argument("--security", type=size, nargs="*", default=[(50, 10)])
@@ -210,7 +221,7 @@ def main() -> None:
         if args.lockstep:
             lockstep(args.lockstep, out)
         if args.many:
-            many(args.many, out)
+            many(args.many, args.many_s, out)
         if args.realtime:
             realtime(args.realtime, args.realtime_s, out)
         for n, per in args.security:
