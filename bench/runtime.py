@@ -117,7 +117,7 @@ def lockstep(sizes: list[tuple[int, int]], out: Path) -> None:
         run_dir, s = run([str(scenario(n, out / f"b{n}.yaml")), "--mode", "lockstep",
                           "--cavs-per-process", str(per)], out)  # fmt: skip
         check(s)
-        steps = round(s["duration_s"] / s["step_s"]) if "step_s" in s else s["duration_s"] * 10
+        steps = round(s["duration_s"] / s["step_s"])
         counts = recorded(run_dir)
         cpu = {r: (s["processes"].get(r, {}).get("cpu_s") or 0.0) * 1e3 / steps for r in ROLES}
         cavs = cav_processes(s)
@@ -173,7 +173,7 @@ def realtime(n: int, duration_s: float, out: Path) -> None:
         f"{lat['p99']:.2f} ms, max {lat['max']:.2f} ms over {lat['samples']} beacons; beacon age "
         f"at use in the CAVs median {1e3 * age.get('median', float('nan')):.0f} ms, p99 "
         f"{1e3 * age.get('p99', float('nan')):.0f} ms; collisions {s['collisions']}, takeovers "
-        f"{len(s['takeovers'])}, fallbacks {s.get('fallbacks', '?')}",
+        f"{len(s['takeovers'])}",
         flush=True,
     )
 

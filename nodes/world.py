@@ -223,11 +223,11 @@ class WorldNode(PlatoonNode):
     def _sensing_pub(self, vid: int) -> Any:
         pub = self._sensing_pubs.get(vid)
         if pub is None:
+            lockstep = self.mode is Mode.LOCKSTEP
             pub = self.create_publisher(
-                SensingMsg, SENSING.topic_for(vid), SENSING.profile(self.mode is Mode.LOCKSTEP)
+                SensingMsg, SENSING.topic_for(vid), SENSING.profile(lockstep)
             )
             self._sensing_pubs[vid] = pub
-            lockstep = self.mode is Mode.LOCKSTEP
             self.create_subscription(  # best effort in real time: takes either QoS
                 V2VBeacon,
                 BEACONS.topic_for(vid),
