@@ -3,14 +3,15 @@ host, real time at scale, and memory. Every run is a real `platoon run` (process
 loopback, recorder included, V2V signed); the fleet is all CAVs arriving uniformly, so it is on
 the road together.
 
-Run: ./dev exec python bench/runtime.py [--lockstep 50x1 50x10 500x10] [--many 200]
+Run: ./dev exec python bench/runtime.py [--lockstep 50x1 50x10 500x10] [--many 100 200]
      [--realtime 50 --realtime-s 120] [--security 50x10] [--memory]
 Each part can be skipped with an empty list or 0. It prints:
 - lockstep: RTF against the issue's target, messages recorded per step by topic kind, and the
   CPU of each role per step (where a step's cost goes), peak memory per CAV process;
 - many processes (one CAV each, Fast DDS's discovery server): the time until the last CAV node
-  was up, RTF, peak memory per process and in total, and the beacons lost (recorded beacons
-  against recorded sensings: one answer per sensing);
+  was up (or how many were not up in the world's allowance), RTF, peak memory per process and
+  in total, and the beacons lost (recorded beacons against recorded sensings: one answer per
+  sensing);
 - real time: RTF, V2V beacon latency (DDS source to receive time at the world: median, p99,
   max) and the beacon age at use in the CAVs (median, p99);
 - signatures: the RTF of one lockstep run signed and `--insecure`, interleaved;
@@ -148,11 +149,12 @@ def many(n: int, duration_s: float | None, out: Path) -> None:
     lost = counts["sensing"] - counts["beacon"]
     if s["fleet_up_s"] is not None:
         up = f"all up in {s['fleet_up_s']:.1f} s"
-    else:  # the world waits 120 s, then for each late one at its entry
+    else:  # the world waits (tools.run.startup_timeout_s), then takes over the late ones
         log = (run_dir / "logs" / "world.log").read_text(errors="replace")
         late = re.search(r"CAV nodes not up after ([0-9.]+) s: \[(.*)\]", log)
         ids = [v for v in late.group(2).split(",") if v.strip()] if late else []
-        up = f"{len(ids)} CAV nodes (and the recorder's subscriptions) not all up after 120 s"
+        allowance = late.group(1) if late else "?"
+        up = f"{len(ids)} CAV nodes not up within the world's {allowance} s (taken over)"
     print(
         f"{len(cav_processes(s))} one-CAV processes, discovery server: {up}, RTF "
         f"{s['real_time_factor']:.2f} ({s['duration_s']:g} s in {s['wall_time_s']:.1f} s); peak "
@@ -207,7 +209,9 @@ def size(text: str) -> tuple[int, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--lockstep", type=size, nargs="*", default=[(50, 1), (50, 10), (500, 10)])
-    parser.add_argument("--many", type=int, default=200, help="one-CAV processes (0: skip)")
+    parser.add_argument(
+        "--many", type=int, nargs="*", default=[200], help="one-CAV processes, one run each"
+    )
     parser.add_argument(
         "--many-s", type=float, help="their run's simulated time (default: all arrive, +30 s)"
     )
@@ -220,8 +224,8 @@ def main() -> None:
         out = Path(tmp)
         if args.lockstep:
             lockstep(args.lockstep, out)
-        if args.many:
-            many(args.many, args.many_s, out)
+        for n in args.many:
+            many(n, args.many_s, out)
         if args.realtime:
             realtime(args.realtime, args.realtime_s, out)
         for n, per in args.security:

@@ -65,13 +65,14 @@ from platoon_msgs_py.convert import InvalidMessageError
 from platoon_msgs_py.qos import Qos
 from platoon_msgs_py.trust import Trust, content_bytes, wall_time_s
 from tools.cli import ArgumentParser, number, seconds, usage_errors, vehicle_id, whole
+from tools.isolation import RECORDER_NODE
 
 ATTACK_PREFIX = "attack: "  #: the line the node prints at exit (the suite reads it)
 FLOOD_TICK_S = 0.005  #: the flood timer's period (wall)
 SPARE_IDS_FROM = 1_000_001  #: Sybil identities beyond the vehicles on the road
 WORLD_SILENT_S = 5.0  #: --exit-when-done: the world has been silent this long (wall)
 MAX_COPY_OFFSET_S = 0.02  #: lockstep flood: copies of a step signed at most this after its stamp
-NOT_RECEIVERS = frozenset({"platoon_recorder", "attacker"})  #: subscribers that verify nothing
+NOT_RECEIVERS = frozenset({RECORDER_NODE, "attacker"})  #: subscribers that verify nothing
 RECEIVERS_EVERY_S = 1.0  #: how often (wall) a topic's receivers are counted again
 
 

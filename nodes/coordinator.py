@@ -43,6 +43,7 @@ from platoon_msgs_py.channels import (
 from platoon_msgs_py.convert import InvalidMessageError
 from platoon_msgs_py.trust import Trust
 from tools.cli import ArgumentParser, usage_errors
+from tools.isolation import COORDINATOR_NODE
 
 
 class CoordinatorNode(PlatoonNode):
@@ -57,7 +58,7 @@ class CoordinatorNode(PlatoonNode):
         mode: Mode = Mode.LOCKSTEP,
         **kwargs: Any,
     ) -> None:
-        super().__init__("coordinator", **kwargs)
+        super().__init__(COORDINATOR_NODE, **kwargs)
         self.config = config
         self.signatures = Signatures(self, trust, mode is Mode.LOCKSTEP, config.model.step_s)
         rules = coordinator.model.platooning

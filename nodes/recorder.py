@@ -49,6 +49,7 @@ from nodes.common import PlatoonNode, ros_arguments
 from platoon.errors import EXIT_TERMINATED, UsageError
 from platoon_msgs_py import channels, qos
 from tools.cli import ArgumentParser, seconds, usage_errors
+from tools.isolation import RECORDER_NODE
 from tools.runfile import RUN_MCAP, RunWriter, repair
 
 __all__ = ["READY_LINE", "Recorder", "RunWriter", "main", "offered_profile", "repair"]
@@ -133,7 +134,7 @@ class Recorder(PlatoonNode):
         flush_s: float = 1.0,
         context: Any = None,
     ) -> None:
-        super().__init__("platoon_recorder", context=context)
+        super().__init__(RECORDER_NODE, context=context)
         self._writer = writer
         self._lockstep = lockstep
         self._flush_s = flush_s

@@ -48,6 +48,7 @@ from platoon.agents.screening import BeaconScreen, Refusal
 from platoon.agents.suspicion import SuspicionBooks
 from platoon.agents.watchdog import Verdict, Watchdog
 from platoon.agents.world import (
+    FLEET_WAIT_S,
     finish,
     sensings,
     snapshot,
@@ -80,10 +81,16 @@ from platoon_msgs_py.channels import (
 from platoon_msgs_py.convert import InvalidMessageError
 from platoon_msgs_py.trust import Trust
 from tools.cli import ArgumentParser, check_parent_dir, seconds, usage_errors
-from tools.isolation import GRAPH_CHECK_S, LINGER_S, another_run
+from tools.isolation import (
+    COORDINATOR_NODE,
+    GRAPH_CHECK_S,
+    LINGER_S,
+    RECORDER_NODE,
+    WORLD_NODE,
+    another_run,
+)
 
 #: The recorder's node name (with --recorded the world starts once it listens to every topic).
-RECORDER_NODE = "platoon_recorder"
 
 
 class WorldNode(PlatoonNode):
@@ -97,7 +104,7 @@ class WorldNode(PlatoonNode):
         trust: Trust | None = None,
         **kwargs: Any,
     ) -> None:
-        super().__init__("world", **kwargs)
+        super().__init__(WORLD_NODE, **kwargs)
         self.declare_parameter("mode", str(mode), describe("lockstep or realtime", read_only=True))
         self.declare_parameter(
             "cav_timeout_s",
@@ -389,14 +396,30 @@ class WorldNode(PlatoonNode):
             subs = self.get_subscriptions_info_by_topic(topic)
             return any(info.node_name == RECORDER_NODE for info in subs)
 
+        def coordinator_up() -> bool:  # it listens to the state and offers its decisions
+            listens = self.get_subscriptions_info_by_topic(WORLD_STATE.topic)
+            offers = self.get_publishers_info_by_topic(FORMATION_STEP.topic)
+            return any(i.node_name == COORDINATOR_NODE for i in listens) and any(
+                i.node_name == COORDINATOR_NODE for i in offers
+            )
+
+        confirmed: set[int] = set()  # up, and the recorder listens to its topics
+
+        def cav_up(v: int) -> bool:
+            if (
+                v not in confirmed
+                and self._ready(v)
+                and all(recorded(c.topic_for(v)) for c in (SENSING, BEACONS, COMMAND))
+            ):
+                confirmed.add(v)
+            return v in confirmed
+
         def all_up() -> bool:
             self.check_alone(executor)
-            return all(recorded(c.topic) for c in channels.FIXED) and all(
-                self._ready(v)
-                and recorded(SENSING.topic_for(v))
-                and recorded(BEACONS.topic_for(v))
-                and recorded(COMMAND.topic_for(v))
-                for v in missing
+            return (
+                coordinator_up()
+                and all(recorded(c.topic) for c in channels.FIXED)
+                and all(cav_up(v) for v in missing)
             )
 
         waited_from = time.monotonic()
@@ -404,7 +427,10 @@ class WorldNode(PlatoonNode):
         self.fleet_up_s = time.monotonic() - waited_from if up else None
         if not up:
             late = [v for v in missing if not self._ready(v)]
-            self.get_logger().warning(f"CAV nodes not up after {timeout_s:g} s: {late}")
+            self.get_logger().warning(
+                f"CAV nodes not up after {timeout_s:g} s: {late}"
+                + ("" if coordinator_up() else "; the coordinator is not up either")
+            )
 
     def _finish(
         self, view: Neighbours, snap: WorldSnapshot, reported: dict[int, ReportedState]
@@ -519,7 +545,7 @@ def build_parser() -> ArgumentParser:
     parser.add_argument(
         "--startup-timeout-s",
         type=seconds(1.0, 86400.0),
-        default=120.0,
+        default=FLEET_WAIT_S,
         help="wall time the CAV nodes have to come up before the run starts, s",
     )
     parser.add_argument("--summary", type=Path, help="write the run's summary.json here")

@@ -13,7 +13,13 @@ import pytest
 from runtime_helpers import ROOT, ros_env
 
 from platoon.errors import RunFailedError
-from tools.isolation import AUTO_MARKER, RUNTIME_DIR_VAR, claim_domain, foreign_nodes
+from tools.isolation import (
+    AUTO_MARKER,
+    RUNTIME_DIR_VAR,
+    claim_domain,
+    domains_spanned,
+    foreign_nodes,
+)
 
 SHORT = "scenarios/short.yaml"
 
@@ -26,7 +32,7 @@ def test_a_claimed_domain_is_exclusive_while_any_process_of_the_run_holds_it(
         assert first.domain_id == 7 and second.domain_id == 8
     forced = {RUNTIME_DIR_VAR: str(tmp_path), "ROS_DOMAIN_ID": "42"}
     claim = claim_domain(forced)
-    child = subprocess.Popen(["sleep", "30"], pass_fds=(claim.fd,))  # a node process of the run
+    child = subprocess.Popen(["sleep", "30"], pass_fds=tuple(claim.fds))  # a node of the run
     try:
         claim.release()
         with pytest.raises(RunFailedError, match=r"ROS_DOMAIN_ID=42 is in use by another"):
@@ -35,6 +41,22 @@ def test_a_claimed_domain_is_exclusive_while_any_process_of_the_run_holds_it(
         child.kill()
         child.wait()
     claim_domain(forced).release()  # the last holder gone: free again
+
+
+def test_a_run_whose_ports_reach_the_next_domain_claims_that_domain_too(tmp_path: Path) -> None:
+    # DDS-RTPS 9.6.1.1: participant i of domain d listens at 7400 + 250 d + 11 + 2 i (user
+    # unicast, the highest of its ports), so n participants reach that many domains' ranges:
+    for n in (1, 119, 120, 121, 200, 245, 246, 500):
+        assert domains_spanned(n) == 1 + (11 + 2 * (n - 1)) // 250, n
+    env = {RUNTIME_DIR_VAR: str(tmp_path), "ROS_DOMAIN_ID": "7", AUTO_MARKER: "7"}
+    with claim_domain(env, participants=200) as big:
+        assert big.domain_id == 7 and len(big.fds) == 2
+        with claim_domain({**env, "ROS_DOMAIN_ID": "8", AUTO_MARKER: "8"}) as after:
+            assert after.domain_id == 9  # 8 carries the big run's ports
+        with pytest.raises(RunFailedError, match=r"ROS_DOMAIN_ID=6 \(\.\.7: its ports\) is in"):
+            claim_domain({RUNTIME_DIR_VAR: str(tmp_path), "ROS_DOMAIN_ID": "6"}, participants=130)
+    with claim_domain({**env, "ROS_DOMAIN_ID": "100", AUTO_MARKER: "100"}, 200) as last:
+        assert last.domain_id + 1 <= 100  # never beyond the automatic range
 
 
 def test_foreign_nodes_are_a_second_world_coordinator_or_recorder_or_another_run_s_cav() -> None:

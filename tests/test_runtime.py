@@ -74,6 +74,23 @@ def test_embedded_recording_has_the_same_world_states_byte_for_byte(
     assert local == distributed
 
 
+def test_a_run_under_the_discovery_server_records_what_simple_discovery_records(
+    lockstep_run: Path, tmp_path: Path
+) -> None:
+    """`--discovery-server`, what a run beyond 28 processes gets (the server, a participant
+    profile with more port tries, UDP alone: tools/discovery.py), changes how the nodes find
+    each other, not what they say: the recording equals the simple-discovery run's."""
+    run_dir = run_dir_of(
+        platoon(["run", SHORT, "--out", str(tmp_path), "--no-render", "--discovery-server"]).stdout
+    )
+    assert json.loads((run_dir / "summary.json").read_text())["discovery"] == "server"
+    assert "<mutation_tries>" in (run_dir / "logs" / "fastdds_profile.xml").read_text()
+    got = sorted((topic, raw) for topic, _, _, raw in messages(run_dir))
+    want = sorted((topic, raw) for topic, _, _, raw in messages(lockstep_run))
+    assert len(want) > 3_000
+    assert got == want
+
+
 def test_recording_opens_everywhere_and_every_message_decodes(lockstep_run: Path) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

@@ -178,6 +178,7 @@ def run_arguments(argv: list[str]) -> argparse.Namespace:
         "--timeout-s": ("embedded",),  # no node to wait for
         "--cavs-per-process": ("embedded",),  # no CAV processes
         "--discovery-server": ("embedded",),  # no DDS
+        "--startup-timeout-s": ("embedded",),
     }
     for flag, modes in not_for.items():
         if getattr(args, flag[2:].replace("-", "_")) not in (None, False) and args.mode in modes:
@@ -257,6 +258,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         secure=not args.insecure,
         attack=args.attack,
         discovery_server=args.discovery_server,
+        startup_timeout_s=args.startup_timeout_s,
     )
     final, summary = execute(request)
     print(report(final, summary))
@@ -333,6 +335,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=seconds(0.1, 3600.0),
         help="lockstep, realtime: wall time a CAV may take to answer before the world takes "
         "it over (default 10)",
+    )
+    run.add_argument(
+        "--startup-timeout-s",
+        type=seconds(1.0, 86400.0),
+        help="lockstep, realtime: wall time the CAV nodes have to come up before the run "
+        "starts (default 120 + 1 per CAV process; tools/run.py)",
     )
     run.add_argument(
         "--v2v-delay-s",

@@ -13,6 +13,12 @@ listening on 127.0.0.1 only, at a port of the run's own domain, and makes every 
 launch its client (`ROS_DISCOVERY_SERVER`). A client learns only the endpoints it matches, which
 is all a node needs to publish and subscribe; the recorder finds the per-vehicle topics in the
 graph, so it is a super client (`ROS_SUPER_CLIENT`), which learns them all.
+
+One more limit of Fast DDS bites at that scale, so the server's clients also get a participant
+profile (`PROFILE_XML`, unless the user has one) with `mutation_tries` raised: each process
+starts from participant id 0 and, while the port is taken, tries the next one, 100 times by
+default, so the 102nd process on a domain got no discovery port at all (seen in `ss -uan` in a
+200-process run: discovery ports for ids 0-100 only) and was never matched.
 """
 
 from __future__ import annotations
@@ -27,9 +33,24 @@ BASE_PORT = 11811  #: Fast DDS's default; a run on domain d listens at BASE_PORT
 READY_LINE = "Server is running"
 START_TIMEOUT_S = 30.0
 LOCALHOST_PEER_IDS = 32  #: participant ids rmw_fastrtps pings with LOCALHOST discovery
-#: processes of a run that simple discovery serves: the 32 ids less a few for what else runs on
-#: the domain (the discovery server itself, an attacker, a user's `ros2 topic echo`)
-SIMPLE_DISCOVERY_MAX_PROCESSES = LOCALHOST_PEER_IDS - 4
+#: participants on a run's domain beyond its node processes, at most: the discovery server
+#: itself, a user's `ros2 topic echo` or `ros2 node list`
+OTHER_PARTICIPANTS = 4
+#: processes of a run that simple discovery serves: the 32 ids less the others
+SIMPLE_DISCOVERY_MAX_PROCESSES = LOCALHOST_PEER_IDS - OTHER_PARTICIPANTS
+
+
+MUTATION_TRIES = 1000  #: participant ids a process may try (Fast DDS's default is 100)
+PROFILE_XML = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <participant profile_name="platoon_many_processes" is_default_profile="true">
+      <rtps><builtin><mutation_tries>{MUTATION_TRIES}</mutation_tries></builtin></rtps>
+    </participant>
+  </profiles>
+</dds>
+"""
+PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
 def needs_server(processes: int, asked: bool | None) -> bool:
@@ -51,6 +72,10 @@ def start_discovery_server(launch: Launch, domain_id: int) -> dict[str, str]:
         raise RunFailedError(f"--discovery-server: {SERVER} is not on PATH (run with ./dev exec)")
     address = server_address(domain_id)
     host, port = address.split(":")
+    if not any(launch.env.get(v) for v in PROFILE_VARS):  # a profile of the user's stays
+        profile = launch.log_dir / "fastdds_profile.xml"
+        profile.write_text(PROFILE_XML)
+        launch.env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
     server = launch.start(
         "discovery_server",
         ["-i", "0", "-l", host, "-p", port],

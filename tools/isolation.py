@@ -8,7 +8,9 @@ Two runs on one domain would mix their messages (each world would take the other
   lives, and the kernel releases it when the last one exits, however it dies. Without a
   ``ROS_DOMAIN_ID`` of the user's (unset, or the one ``./dev`` derived, which it also exports as
   ``PLATOON_AUTO_DOMAIN_ID``) the run takes the first free domain of 1..100 from that one on;
-  with one, exactly that domain, and a second run there is refused.
+  with one, exactly that domain, and a second run there is refused. A run of more than
+  `IDS_PER_DOMAIN` participants binds ports of the next domain too (:func:`domains_spanned`),
+  so it claims those domains as well.
 - :func:`foreign_nodes`: the lock sees only runs of this host that share the runtime dir, so the
   world node also checks the ROS graph. A second ``world``, ``coordinator`` or
   ``platoon_recorder``, or a CAV node of a vehicle that is not one of the run's CAVs or that is
@@ -37,7 +39,8 @@ AUTO_DOMAINS = range(1, 101)
 AUTO_MARKER = "PLATOON_AUTO_DOMAIN_ID"
 """Set by ``./dev`` to the ``ROS_DOMAIN_ID`` it derived: that one is a hint, not the user's."""
 RUNTIME_DIR_VAR = "PLATOON_RUNTIME_DIR"
-SINGLETONS = ("world", "coordinator", "platoon_recorder")
+WORLD_NODE, COORDINATOR_NODE, RECORDER_NODE = "world", "coordinator", "platoon_recorder"
+SINGLETONS = (WORLD_NODE, COORDINATOR_NODE, RECORDER_NODE)
 """Nodes a run has one of each (in the root namespace)."""
 GRAPH_CHECK_S = 0.5
 """How often (wall) the world looks for another run's nodes on its domain."""
@@ -45,6 +48,12 @@ LINGER_S = 3.0
 """A world that found another run stays this long in the graph, so the other run sees it too."""
 REUSE_AFTER_S = 60.0
 """A domain claimed or released more recently than this is taken only if no other is free."""
+PORTS_PER_DOMAIN = 250
+"""RTPS (DDS-RTPS 9.6.1.1): domain d's ports start at 7400 + 250 d; participant id i listens at
+offsets 10 + 2 i and 11 + 2 i of them."""
+IDS_PER_DOMAIN = (PORTS_PER_DOMAIN - 10) // 2
+"""Participant ids whose ports stay within their domain's (0..119): id 125 listens where the next
+domain's id 0 does, so the next domain's runs would ping it."""
 _CAV = re.compile(r"cav_(\d+)")
 _LISTED = 6  #: nodes named in a message, at most
 
@@ -61,22 +70,30 @@ def runtime_dir(env: Mapping[str, str]) -> Path:
     return path
 
 
+def domains_spanned(participants: int) -> int:
+    """How many consecutive domains' ports a run of `participants` DDS participants binds."""
+    highest_port = 11 + 2 * (max(participants, 1) - 1)  # the last participant's, from d's start
+    return 1 + highest_port // PORTS_PER_DOMAIN
+
+
 @dataclass
 class DomainClaim:
-    """A claimed domain: the lock descriptor (inherited by the run's processes) and its id."""
+    """A claimed domain (and the domains after it whose ports the run binds): the lock
+    descriptors, which the run's processes inherit, and the domain's id."""
 
     domain_id: int
-    fd: int
-    path: Path
+    fds: list[int]
+    paths: list[Path]
 
     def release(self) -> None:
-        """Close this process's descriptor (children still holding it keep the claim), noting
-        the time in the lock file's mtime: a run prefers domains not used for a while."""
-        if self.fd >= 0:
+        """Close this process's descriptors (children still holding them keep the claim),
+        noting the time in the lock files' mtime: a run prefers domains not used for a while."""
+        for path in self.paths:
             with contextlib.suppress(OSError):
-                os.utime(self.path)
-            os.close(self.fd)
-            self.fd = -1
+                os.utime(path)
+        for fd in self.fds:
+            os.close(fd)
+        self.fds, self.paths = [], []
 
     def __enter__(self) -> DomainClaim:
         return self
@@ -101,9 +118,28 @@ def forced_domain(env: Mapping[str, str]) -> int | None:
         raise RunFailedError(f"ROS_DOMAIN_ID={text[:20]!r} is not a domain number") from None
 
 
-def _try_lock(directory: Path, domain_id: int) -> DomainClaim | str:
-    """The claim, or the holder's pid as text (may be empty) if another run has it."""
-    path = directory / f"domain-{domain_id}.lock"
+def _try_span(directory: Path, first: int, span: int) -> DomainClaim | str:
+    """The claim of domains first..first+span-1, or the pid (as text, may be empty) of another
+    run holding one of them."""
+    fds: list[int] = []
+    for domain_id in range(first, first + span):
+        got = _try_lock(directory, domain_id)
+        if isinstance(got, str):
+            for fd in fds:
+                os.close(fd)
+            return got
+        fds.append(got)
+    paths = [_lock_path(directory, d) for d in range(first, first + span)]
+    return DomainClaim(first, fds, paths)
+
+
+def _lock_path(directory: Path, domain_id: int) -> Path:
+    return directory / f"domain-{domain_id}.lock"
+
+
+def _try_lock(directory: Path, domain_id: int) -> int | str:
+    """The locked descriptor, or the holder's pid as text (may be empty) if another run has it."""
+    path = _lock_path(directory, domain_id)
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         writable = True
@@ -121,7 +157,7 @@ def _try_lock(directory: Path, domain_id: int) -> DomainClaim | str:
     if writable:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-    return DomainClaim(domain_id, fd, path)
+    return fd
 
 
 def _recently_used(path: Path) -> bool:
@@ -131,16 +167,19 @@ def _recently_used(path: Path) -> bool:
         return False
 
 
-def claim_domain(env: Mapping[str, str]) -> DomainClaim:
-    """Claim the run's ROS domain (see the module docstring); `RunFailedError` if it cannot."""
+def claim_domain(env: Mapping[str, str], participants: int = 1) -> DomainClaim:
+    """Claim the ROS domain of a run of `participants` (and the domains after it that its ports
+    reach: see the module docstring); `RunFailedError` if it cannot."""
     directory = runtime_dir(env)
     forced = forced_domain(env)
+    span = domains_spanned(participants)
     if forced is not None:
-        got = _try_lock(directory, forced)
+        got = _try_span(directory, forced, span)
         if isinstance(got, str):
             holder = f" (pid {got})" if got.isdigit() else ""
+            taken = f"{forced}" if span == 1 else f"{forced} (..{forced + span - 1}: its ports)"
             raise RunFailedError(
-                f"ROS_DOMAIN_ID={forced} is in use by another platoon run on this host{holder}; "
+                f"ROS_DOMAIN_ID={taken} is in use by another platoon run on this host{holder}; "
                 "two runs on one domain would mix their messages: unset ROS_DOMAIN_ID to let "
                 "each run claim a free domain, or give this one another"
             )
@@ -151,11 +190,14 @@ def claim_domain(env: Mapping[str, str]) -> DomainClaim:
         hint = AUTO_DOMAINS.start
     start = hint - AUTO_DOMAINS.start if hint in AUTO_DOMAINS else 0
     order = [AUTO_DOMAINS[(start + k) % len(AUTO_DOMAINS)] for k in range(len(AUTO_DOMAINS))]
+    order = [d for d in order if d + span - 1 in AUTO_DOMAINS]
     # A domain just released may still list the last run's nodes (a killed participant stays in
     # the graph until its lease ends): those last.
-    order.sort(key=lambda d: _recently_used(directory / f"domain-{d}.lock"))
+    order.sort(
+        key=lambda d: any(_recently_used(_lock_path(directory, e)) for e in range(d, d + span))
+    )
     for domain_id in order:
-        got = _try_lock(directory, domain_id)
+        got = _try_span(directory, domain_id, span)
         if isinstance(got, DomainClaim):
             return got
     raise RunFailedError(

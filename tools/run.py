@@ -26,6 +26,7 @@ from typing import Any
 
 import yaml
 
+from platoon.agents.world import FLEET_WAIT_S
 from platoon.comms.channel import V2V_BOOKS_PREFIX, V2vCounts
 from platoon.engine import SimConfig, Simulation, planned_cav_ids
 from platoon.engine.summary import run_summary
@@ -33,7 +34,7 @@ from platoon.errors import EXIT_TERMINATED, RunFailedError, Terminated
 from platoon.metrics import format_table
 from platoon.scenario import parse
 from platoon.security import COORDINATOR, WORLD, create_authority, vehicle_principal
-from tools.discovery import needs_server, start_discovery_server
+from tools.discovery import OTHER_PARTICIPANTS, needs_server, start_discovery_server
 from tools.isolation import DomainClaim, claim_domain
 from tools.launcher import Child, Launch
 from tools.runfile_writer import METADATA_YAML
@@ -55,6 +56,19 @@ class RunRequest:
     attack: str = ""  #: arguments of a `platoon attack` node to start on the run's domain
     #: Fast DDS's discovery server on loopback; None: when the run needs it (`tools.discovery`)
     discovery_server: bool | None = None
+    #: wall time the CAV nodes have to come up; None: `startup_timeout_s` of the run's size
+    startup_timeout_s: float | None = None
+
+
+STARTUP_PER_PROCESS_S = 1.0
+"""Wall time a run's CAV nodes get to come up beyond the world's default, per CAV process: each
+takes about 1 s of CPU to start (Python, rclpy, numpy, cryptography, DDS discovery), so 200 of
+them on 2 cores need 100 s at the least."""
+
+
+def startup_timeout_s(cav_processes: int) -> float:
+    """The world's bound on the wait for the fleet when the user did not give one."""
+    return FLEET_WAIT_S + STARTUP_PER_PROCESS_S * cav_processes
 
 
 def _run_dir(root: Path, name: str, mode: str, seed: int) -> tuple[Path, Path]:
@@ -82,7 +96,9 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     config = _config(request)
-    claim = None if request.mode == "embedded" else claim_domain(os.environ)
+    claim = None
+    if request.mode != "embedded":
+        claim = claim_domain(os.environ, _processes(request, config) + OTHER_PARTICIPANTS)
     try:
         final, partial = _run_dir(request.out, request.scenario.stem, request.mode, config.seed)
         partial.mkdir(parents=True)
@@ -116,6 +132,16 @@ def execute(request: RunRequest) -> tuple[Path, dict[str, Any]]:
 def _engine_summary(sim: Simulation, wall: float) -> dict[str, Any]:
     """summary.json of an in-process run."""
     return {**run_summary(sim, wall), "takeovers": []}
+
+
+def _cav_processes(request: RunRequest, config: SimConfig) -> int:
+    return -(-len(planned_cav_ids(config)) // max(1, request.cavs_per_process))
+
+
+def _processes(request: RunRequest, config: SimConfig) -> int:
+    """A distributed run's node processes: recorder, world, coordinator, the CAV processes and
+    an attacker if there is one."""
+    return 3 + _cav_processes(request, config) + bool(request.attack)
 
 
 def _config(request: RunRequest) -> SimConfig:
@@ -162,10 +188,13 @@ def _distributed(
     request: RunRequest, config: SimConfig, scenario_path: Path, run_dir: Path, claim: DomainClaim
 ) -> dict[str, Any]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(claim.domain_id))
-    launch = Launch(run_dir / "logs", env=env, pass_fds=(claim.fd,))
+    launch = Launch(run_dir / "logs", env=env, pass_fds=tuple(claim.fds))
     scenario = str(scenario_path)
     mode = ["--mode", request.mode]
     timeout = ["--timeout-s", str(request.timeout_s)]
+    startup = request.startup_timeout_s
+    if startup is None:
+        startup = startup_timeout_s(_cav_processes(request, config))
     made_keys: Path | None = None
     if request.secure and request.keys is None:
         made_keys = Path(tempfile.mkdtemp(prefix="platoon-keys-"))
@@ -176,8 +205,7 @@ def _distributed(
     try:
         ids = planned_cav_ids(config)
         per = max(1, request.cavs_per_process)
-        processes = 3 + -(-len(ids) // per) + bool(request.attack)  # recorder, world, coordinator
-        server = needs_server(processes, request.discovery_server)
+        server = needs_server(_processes(request, config), request.discovery_server)
         recorder_env: dict[str, str] = {}
         if server:
             recorder_env = start_discovery_server(launch, claim.domain_id)
@@ -208,6 +236,8 @@ def _distributed(
                 "--summary",
                 str(summary_path),
                 "--recorded",
+                "--startup-timeout-s",
+                str(startup),
                 *keys,
             ],
             essential=True,

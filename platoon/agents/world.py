@@ -22,6 +22,11 @@ from platoon.model.params import Model
 from platoon.road.traffic import Neighbours
 from platoon.types import Beacon, EventKind, LinkMode, Sensing, VehicleClass, WorldSnapshot
 
+FLEET_WAIT_S = 120.0
+"""Wall time a world waits by default for its CAV nodes before the run (a node started by hand,
+on another machine or under a debugger has this long to appear); the launcher adds to it for
+a large fleet (`tools.run.startup_timeout_s`)."""
+
 
 def snapshot(sim: Simulation) -> WorldSnapshot:
     """Ground truth of every vehicle at the start of the step, in the engine's (lane,
