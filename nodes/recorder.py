@@ -60,6 +60,10 @@ READY_LINE = "recorder: ready"
 DISCOVERY_PERIOD_S = 0.5
 """How often the graph is checked for new per-vehicle topics and for publishers' QoS."""
 
+POLICY_CHECKS_PER_PERIOD = 50
+"""Topics whose publishers' QoS one check looks at, in turn: a graph query each, so a fleet of
+500 CAVs (2,500 topics) is gone through in 25 s instead of every check taking all of them."""
+
 SUBSCRIPTION_DEPTH = 5000
 """Keep-last depth of every recorder subscription: messages it may fall behind by."""
 
@@ -139,6 +143,7 @@ class Recorder(PlatoonNode):
         self._lockstep = lockstep
         self._flush_s = flush_s
         self._topics: dict[str, _Topic] = {}
+        self._policy_turn = 0  # where the next check of publishers' QoS starts
         self._skipped: set[str] = set()
         self._now_ns = 0
         self._last_flush = time.monotonic()
@@ -210,7 +215,11 @@ class Recorder(PlatoonNode):
             self._add_topic(name, msgtype)
         # Publishers that offer less than the system's profile (best effort, volatile) cannot
         # serve the subscription made for it: subscribe again as they allow.
-        for state in list(self._topics.values()):
+        states = list(self._topics.values())
+        start = self._policy_turn % max(len(states), 1)
+        turn = (states[start:] + states[:start])[:POLICY_CHECKS_PER_PERIOD]
+        self._policy_turn = start + len(turn)
+        for state in turn:
             if not (state.reliable or state.transient):
                 continue
             wanted = self._wanted_policies(state)

@@ -427,8 +427,10 @@ class WorldNode(PlatoonNode):
         self.fleet_up_s = time.monotonic() - waited_from if up else None
         if not up:
             late = [v for v in missing if not self._ready(v)]
+            unrecorded = [v for v in missing if v not in late and not cav_up(v)]
             self.get_logger().warning(
                 f"CAV nodes not up after {timeout_s:g} s: {late}"
+                + (f"; not yet recorded: {len(unrecorded)} CAVs' topics" if unrecorded else "")
                 + ("" if coordinator_up() else "; the coordinator is not up either")
             )
 

@@ -79,11 +79,14 @@ def test_a_run_under_the_discovery_server_records_what_simple_discovery_records(
 ) -> None:
     """`--discovery-server`, what a run beyond 28 processes gets (the server, a participant
     profile with more port tries, UDP alone: tools/discovery.py), changes how the nodes find
-    each other, not what they say: the recording equals the simple-discovery run's."""
+    each other, not what they say: the recording equals the simple-discovery run's. And the
+    world saw everyone up, as it does without the server, rather than waiting out its bound."""
     run_dir = run_dir_of(
         platoon(["run", SHORT, "--out", str(tmp_path), "--no-render", "--discovery-server"]).stdout
     )
-    assert json.loads((run_dir / "summary.json").read_text())["discovery"] == "server"
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["discovery"] == "server"
+    assert summary["fleet_up_s"] is not None and summary["fleet_up_s"] < 60, summary["fleet_up_s"]
     assert "<mutation_tries>" in (run_dir / "logs" / "fastdds_profile.xml").read_text()
     got = sorted((topic, raw) for topic, _, _, raw in messages(run_dir))
     want = sorted((topic, raw) for topic, _, _, raw in messages(lockstep_run))

@@ -11,14 +11,22 @@ takes it over (measured: 8 takeovers in a 50-process run). A run of more than
 `platoon run --discovery-server` starts `fast-discovery-server` (it ships in the Fast DDS wheels)
 listening on 127.0.0.1 only, at a port of the run's own domain, and makes every node of the
 launch its client (`ROS_DISCOVERY_SERVER`). A client learns only the endpoints it matches, which
-is all a node needs to publish and subscribe; the recorder finds the per-vehicle topics in the
-graph, so it is a super client (`ROS_SUPER_CLIENT`), which learns them all.
+is all a node needs to publish and subscribe. The recorder finds the per-vehicle topics in the
+graph, and the world checks there that the recorder and the coordinator listen before the first
+step (a subscription it has no publisher for, such as the recorder's to a CAV's commands, a
+plain client never learns), so both are super clients (`ROS_SUPER_CLIENT`), which learn all.
 
-One more limit of Fast DDS bites at that scale, so the server's clients also get a participant
-profile (`PROFILE_XML`, unless the user has one) with `mutation_tries` raised: each process
-starts from participant id 0 and, while the port is taken, tries the next one, 100 times by
-default, so the 102nd process on a domain got no discovery port at all (seen in `ss -uan` in a
-200-process run: discovery ports for ids 0-100 only) and was never matched.
+Two more limits of Fast DDS bite at that scale, so the server's clients also get a participant
+profile (`PROFILE_XML`, unless the user has one) that raises them:
+
+- `mutation_tries`: each process starts from participant id 0 and, while the port is taken,
+  tries the next one, 100 times by default, so the 102nd process on a domain got no discovery
+  port at all (seen in `ss -uan` in a 200-process run: discovery ports for ids 0-100 only) and
+  was never matched.
+- the lease (`LEASE_S`): a participant not heard from for 20 s is dropped. While 100
+  processes started on 2 cores, 9 of them were up (ports bound, spinning) but unknown to the
+  server, so never matched; with a longer lease all 100 came up (one run each). The price: a
+  CAV process killed with SIGKILL stays in the graph that long.
 """
 
 from __future__ import annotations
@@ -41,11 +49,19 @@ SIMPLE_DISCOVERY_MAX_PROCESSES = LOCALHOST_PEER_IDS - OTHER_PARTICIPANTS
 
 
 MUTATION_TRIES = 1000  #: participant ids a process may try (Fast DDS's default is 100)
+LEASE_S = 60  #: a participant unheard of this long is dropped (Fast DDS's default is 20 s)
 PROFILE_XML = f"""<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <participant profile_name="platoon_many_processes" is_default_profile="true">
-      <rtps><builtin><mutation_tries>{MUTATION_TRIES}</mutation_tries></builtin></rtps>
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseDuration><sec>{LEASE_S}</sec></leaseDuration>
+          </discovery_config>
+          <mutation_tries>{MUTATION_TRIES}</mutation_tries>
+        </builtin>
+      </rtps>
     </participant>
   </profiles>
 </dds>
@@ -66,7 +82,7 @@ def server_address(domain_id: int) -> str:
 
 def start_discovery_server(launch: Launch, domain_id: int) -> dict[str, str]:
     """Start the server as an essential child, make every later child of `launch` its client,
-    and return the environment that makes a node a super client (for the recorder)."""
+    and return the environment that makes a node a super client (the recorder, the world)."""
     program = shutil.which(SERVER, path=launch.env.get("PATH"))
     if program is None:
         raise RunFailedError(f"--discovery-server: {SERVER} is not on PATH (run with ./dev exec)")

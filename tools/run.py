@@ -206,9 +206,9 @@ def _distributed(
         ids = planned_cav_ids(config)
         per = max(1, request.cavs_per_process)
         server = needs_server(_processes(request, config), request.discovery_server)
-        recorder_env: dict[str, str] = {}
+        super_client: dict[str, str] = {}
         if server:
-            recorder_env = start_discovery_server(launch, claim.domain_id)
+            super_client = start_discovery_server(launch, claim.domain_id)
         recorder = launch.start(
             "recorder",
             [
@@ -218,7 +218,7 @@ def _distributed(
                 "--lockstep" if request.mode == "lockstep" else "--realtime",
             ],
             essential=True,
-            env=recorder_env,
+            env=super_client,
         )
         if not launch.wait_for_line(recorder, "recorder: ready", 30.0):
             raise RunFailedError(f"the recorder did not start: {launch.reason(recorder)}")
@@ -241,6 +241,7 @@ def _distributed(
                 *keys,
             ],
             essential=True,
+            env=super_client,
         )
         launch.start(
             "coordinator", ["coordinator", "--scenario", scenario, *mode, *keys], essential=True
