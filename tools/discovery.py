@@ -49,7 +49,7 @@ SIMPLE_DISCOVERY_MAX_PROCESSES = LOCALHOST_PEER_IDS - OTHER_PARTICIPANTS
 
 
 MUTATION_TRIES = 1000  #: participant ids a process may try (Fast DDS's default is 100)
-LEASE_S = 60  #: a participant unheard of this long is dropped (Fast DDS's default is 20 s)
+LEASE_S = 300  #: a participant unheard of this long is dropped (Fast DDS's default is 20 s)
 PROFILE_XML = f"""<?xml version="1.0" encoding="UTF-8" ?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
