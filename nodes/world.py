@@ -90,6 +90,12 @@ from tools.isolation import (
     another_run,
 )
 
+MATCH_SETTLE_S = 1.0
+"""Wall time the world waits once the recorder subscribes to every topic, before the first step:
+a subscription is in the graph before it is matched to the CAV's writer, and the world cannot
+see that match. A CI run's recorder matched vehicle 1's beacons about 0.7 s late and, the history
+being 64 deep, lost its first 9 beacons."""
+
 #: The recorder's node name (with --recorded the world starts once it listens to every topic).
 
 
@@ -425,6 +431,8 @@ class WorldNode(PlatoonNode):
         waited_from = time.monotonic()
         up = spin_until(executor, all_up, timeout_s)
         self.fleet_up_s = time.monotonic() - waited_from if up else None
+        if up and recorder:  # the graph shows a subscription before it is matched: let the
+            spin_until(executor, lambda: False, MATCH_SETTLE_S)  # recorder's catch up
         if not up:
             late = [v for v in missing if not self._ready(v)]
             unrecorded = [v for v in missing if v not in late and not cav_up(v)]
