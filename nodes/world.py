@@ -43,6 +43,7 @@ from nodes.common import (
     run_nodes,
     spin_until,
 )
+from nodes.fleet import wait_for_fleet
 from platoon.agents.intake import BeaconIntake, Taken
 from platoon.agents.screening import BeaconScreen, Refusal
 from platoon.agents.suspicion import SuspicionBooks
@@ -67,11 +68,9 @@ from platoon.types import (
     WorldEvent,
     WorldSnapshot,
 )
-from platoon_msgs_py import channels
 from platoon_msgs_py.channels import (
     BEACONS,
     CLOCK,
-    COMMAND,
     FORMATION_STEP,
     SENSING,
     VEHICLE_PARAMS,
@@ -82,21 +81,11 @@ from platoon_msgs_py.convert import InvalidMessageError
 from platoon_msgs_py.trust import Trust
 from tools.cli import ArgumentParser, check_parent_dir, seconds, usage_errors
 from tools.isolation import (
-    COORDINATOR_NODE,
     GRAPH_CHECK_S,
     LINGER_S,
-    RECORDER_NODE,
     WORLD_NODE,
     another_run,
 )
-
-MATCH_SETTLE_S = 1.0
-"""Wall time the world waits once the recorder subscribes to every topic, before the first step:
-a subscription is in the graph before it is matched to the CAV's writer, and the world cannot
-see that match. A CI run's recorder matched vehicle 1's beacons about 0.7 s late and, the history
-being 64 deep, lost its first 9 beacons."""
-
-#: The recorder's node name (with --recorded the world starts once it listens to every topic).
 
 
 class WorldNode(PlatoonNode):
@@ -233,7 +222,7 @@ class WorldNode(PlatoonNode):
             self._params.add(got[0])
 
     # ---- outputs ------------------------------------------------------------------------------
-    def _sensing_pub(self, vid: int) -> Any:
+    def sensing_pub(self, vid: int) -> Any:
         pub = self._sensing_pubs.get(vid)
         if pub is None:
             lockstep = self.mode is Mode.LOCKSTEP
@@ -284,7 +273,7 @@ class WorldNode(PlatoonNode):
         ids = snap.vehicle_id[snap.vehicle_class == VehicleClass.CAV].tolist()
         return [v for v in ids if v not in self.taken_over]
 
-    def _ready(self, vid: int) -> bool:
+    def ready(self, vid: int) -> bool:
         """A CAV node is up: its hello and its parameters arrived and its sensing subscription
         is in the graph."""
         if vid not in self.intake.hello or vid not in self._params:
@@ -307,7 +296,7 @@ class WorldNode(PlatoonNode):
         bye = Sensing(
             vid, False, 0, 0.0, 0.0, 0.0, 0.0, self.sim.time_s, self.sim.step_index, on_road=False
         )
-        self._sensing_pub(vid).publish(self._sensing_msg(bye))
+        self.sensing_pub(vid).publish(self._sensing_msg(bye))
 
     def _sensing_msg(self, sensing: Any) -> Any:
         return self.signatures.sign(SENSING.to_msg(sensing), MessageKind.SENSING, sensing.stamp_s)
@@ -353,7 +342,7 @@ class WorldNode(PlatoonNode):
         live = self._live_cavs(snap)
         for sensing in sensings(self.sim, view, self.command_seq):
             if sensing.vehicle_id in live:
-                self._sensing_pub(sensing.vehicle_id).publish(self._sensing_msg(sensing))
+                self.sensing_pub(sensing.vehicle_id).publish(self._sensing_msg(sensing))
         # Reliable, transient-local topics: nothing is re-sent; a node that does not answer in
         # time is down (or hung), and is taken over below.
         spin_until(
@@ -384,63 +373,9 @@ class WorldNode(PlatoonNode):
         """Lockstep: before a CAV enters, wait (sim time stands still) for its node to be up."""
         for vid in self.sim.upcoming_cav_ids():
             if vid in self.expected_cavs and vid not in self._up:
-                self._sensing_pub(vid)
-                if spin_until(executor, lambda v=vid: self._ready(v), self.timeout_s):
+                self.sensing_pub(vid)
+                if spin_until(executor, lambda v=vid: self.ready(v), self.timeout_s):
                     self._up.add(vid)
-
-    def wait_for_fleet(self, executor: Executor, timeout_s: float, recorder: bool) -> None:
-        """Before the run: wait (bounded) for every planned CAV's node to be up; a node started
-        by hand, on another machine or under a debugger, has this long to appear."""
-        missing = sorted(self.expected_cavs)
-        self.get_logger().info(f"waiting up to {timeout_s:g} s for {len(missing)} CAV nodes")
-        for vid in missing:
-            self._sensing_pub(vid)
-
-        def recorded(topic: str) -> bool:  # the run's recorder (if any) listens to it
-            if not recorder:
-                return True
-            subs = self.get_subscriptions_info_by_topic(topic)
-            return any(info.node_name == RECORDER_NODE for info in subs)
-
-        def coordinator_up() -> bool:  # it listens to the state and offers its decisions
-            listens = self.get_subscriptions_info_by_topic(WORLD_STATE.topic)
-            offers = self.get_publishers_info_by_topic(FORMATION_STEP.topic)
-            return any(i.node_name == COORDINATOR_NODE for i in listens) and any(
-                i.node_name == COORDINATOR_NODE for i in offers
-            )
-
-        confirmed: set[int] = set()  # up, and the recorder listens to its topics
-
-        def cav_up(v: int) -> bool:
-            if (
-                v not in confirmed
-                and self._ready(v)
-                and all(recorded(c.topic_for(v)) for c in (SENSING, BEACONS, COMMAND))
-            ):
-                confirmed.add(v)
-            return v in confirmed
-
-        def all_up() -> bool:
-            self.check_alone(executor)
-            return (
-                coordinator_up()
-                and all(recorded(c.topic) for c in channels.FIXED)
-                and all(cav_up(v) for v in missing)
-            )
-
-        waited_from = time.monotonic()
-        up = spin_until(executor, all_up, timeout_s)
-        self.fleet_up_s = time.monotonic() - waited_from if up else None
-        if up and recorder:  # the graph shows a subscription before it is matched: let the
-            spin_until(executor, lambda: False, MATCH_SETTLE_S)  # recorder's catch up
-        if not up:
-            late = [v for v in missing if not self._ready(v)]
-            unrecorded = [v for v in missing if v not in late and not cav_up(v)]
-            self.get_logger().warning(
-                f"CAV nodes not up after {timeout_s:g} s: {late}"
-                + (f"; not yet recorded: {len(unrecorded)} CAVs' topics" if unrecorded else "")
-                + ("" if coordinator_up() else "; the coordinator is not up either")
-            )
 
     def _finish(
         self, view: Neighbours, snap: WorldSnapshot, reported: dict[int, ReportedState]
@@ -475,7 +410,7 @@ class WorldNode(PlatoonNode):
             fallback = frozenset(self.watchdog.fallback_since_s)
             for s in sensings(self.sim, view, self.command_seq, fallback):
                 if s.vehicle_id not in self.taken_over:
-                    self._sensing_pub(s.vehicle_id).publish(self._sensing_msg(s))
+                    self.sensing_pub(s.vehicle_id).publish(self._sensing_msg(s))
             self._finish(view, snap, reported)
             next_tick += dt
             wait_s = next_tick - time.monotonic()
@@ -520,7 +455,7 @@ class WorldNode(PlatoonNode):
 
     def _admit_realtime(self) -> None:
         for vid in self.sim.upcoming_cav_ids():
-            self._sensing_pub(vid)
+            self.sensing_pub(vid)
             self._entered_at[vid] = time.monotonic()
 
     # ---- results ------------------------------------------------------------------------------
@@ -591,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     drive = node.run_lockstep if node.mode is Mode.LOCKSTEP else node.run_realtime
 
     def run(executor: Executor) -> int:
-        node.wait_for_fleet(executor, args.startup_timeout_s, args.recorded)
+        node.fleet_up_s = wait_for_fleet(node, executor, args.startup_timeout_s, args.recorded)
         code = drive(executor)
         if args.summary is not None:
             args.summary.write_text(json.dumps(node.summary(), indent=2, sort_keys=True) + "\n")

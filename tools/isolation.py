@@ -9,7 +9,7 @@ Two runs on one domain would mix their messages (each world would take the other
   ``ROS_DOMAIN_ID`` of the user's (unset, or the one ``./dev`` derived, which it also exports as
   ``PLATOON_AUTO_DOMAIN_ID``) the run takes the first free domain of 1..100 from that one on;
   with one, exactly that domain, and a second run there is refused. A run of more than
-  `IDS_PER_DOMAIN` participants binds ports of the next domain too (:func:`domains_spanned`),
+  120 participants binds ports of the next domain too (:func:`domains_spanned`),
   so it claims those domains as well.
 - :func:`foreign_nodes`: the lock sees only runs of this host that share the runtime dir, so the
   world node also checks the ROS graph. A second ``world``, ``coordinator`` or
@@ -50,10 +50,8 @@ REUSE_AFTER_S = 60.0
 """A domain claimed or released more recently than this is taken only if no other is free."""
 PORTS_PER_DOMAIN = 250
 """RTPS (DDS-RTPS 9.6.1.1): domain d's ports start at 7400 + 250 d; participant id i listens at
-offsets 10 + 2 i and 11 + 2 i of them."""
-IDS_PER_DOMAIN = (PORTS_PER_DOMAIN - 10) // 2
-"""Participant ids whose ports stay within their domain's (0..119): id 125 listens where the next
-domain's id 0 does, so the next domain's runs would ping it."""
+offsets 10 + 2 i and 11 + 2 i of them, so ids from 120 on use the next domain's ports (id 125
+listens where that domain's id 0 does, and its runs would ping it)."""
 _CAV = re.compile(r"cav_(\d+)")
 _LISTED = 6  #: nodes named in a message, at most
 
